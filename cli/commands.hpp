@@ -1,0 +1,15 @@
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+namespace qlio::cli {
+
+// Each `qlio` subcommand registers itself on the front command; its callback runs the job and
+// throws common::InputError (reported as "qlio <cmd>: error: ...", exit 2) on bad input.
+void add_sim_command(CLI::App& app);
+void add_eval_command(CLI::App& app);
+
+/// Runs the front command with the given arguments; returns the process exit code.
+int run_main(int argc, char** argv);
+
+}  // namespace qlio::cli

@@ -1,0 +1,28 @@
+# Shared compile options for every qlio target: warnings as errors, and the optional sanitizers.
+
+if(QLIO_SANITIZE)
+  string(REPLACE "," ";" _qlio_sanitizers "${QLIO_SANITIZE}")
+  foreach(_san IN LISTS _qlio_sanitizers)
+    if(NOT _san MATCHES "^(address|undefined|leak|thread)$")
+      message(FATAL_ERROR "QLIO_SANITIZE: unknown sanitizer '${_san}' (use address, undefined, leak, thread)")
+    endif()
+  endforeach()
+  # Applied globally so that tests and benchmarks are instrumented like the libraries.
+  add_compile_options(-fsanitize=${QLIO_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${QLIO_SANITIZE})
+endif()
+
+function(qlio_set_target_options target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Werror)
+  target_compile_features(${target} PUBLIC cxx_std_20)
+endfunction()
+
+# qlio_add_library(<folder>): one static library per architecture folder, named qlio_<folder>,
+# built from the folder's .cpp files, with the repository root on the include path.
+function(qlio_add_library folder)
+  file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+  add_library(qlio_${folder} STATIC ${_sources})
+  add_library(qlio::${folder} ALIAS qlio_${folder})
+  target_include_directories(qlio_${folder} PUBLIC ${PROJECT_SOURCE_DIR})
+  qlio_set_target_options(qlio_${folder})
+endfunction()

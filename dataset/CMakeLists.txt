@@ -1,0 +1,4 @@
+qlio_add_library(dataset)
+target_link_libraries(qlio_dataset
+  PUBLIC qlio::common Eigen3::Eigen
+  PRIVATE RosBag::RosBag yaml-cpp fmt::fmt)

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package qlio builds, tests or runs with.
+# Non-interactive and idempotent: packages already installed are skipped.
+set -euo pipefail
+
+PACKAGES=(
+  # toolchain
+  build-essential cmake pkg-config git clang-format
+  # core libraries
+  libeigen3-dev libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev
+  # ROS1 bags (C++ reader/writer and the Python peer used as a test oracle)
+  librosbag-storage-dev libsensor-msgs-dev libstd-msgs-dev
+  python3-rosbag python3-genpy python3-genmsg python3-numpy
+  # tests and benchmarks
+  libgtest-dev libgmock-dev libbenchmark-dev time
+)
+
+missing=()
+for pkg in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$pkg")
+  fi
+done
+
+if [ "${#missing[@]}" -eq 0 ]; then
+  echo "setup-deps: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+echo "setup-deps: installing ${missing[*]}"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"

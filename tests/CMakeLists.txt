@@ -1,0 +1,15 @@
+# One GoogleTest binary per architecture folder: tests/<folder>/*.cpp -> test_<folder>.
+function(qlio_add_test_binary folder)
+  file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp)
+  add_executable(test_${folder} ${_sources})
+  qlio_set_target_options(test_${folder})
+  target_link_libraries(test_${folder} PRIVATE qlio::${folder} GTest::gtest GTest::gmock GTest::gtest_main
+    ${ARGN})
+  target_compile_definitions(test_${folder} PRIVATE
+    QLIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" QLIO_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${folder})
+endfunction()
+
+qlio_add_test_binary(common)
+qlio_add_test_binary(dataset RosBag::RosBag)
+qlio_add_test_binary(cli)
