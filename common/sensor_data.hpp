@@ -38,8 +38,8 @@ std::string_view to_string(LidarKind kind);
 /// One LiDAR sweep with per-point time offsets (so it carries the motion distortion).
 struct LidarScan {
   LidarKind kind = LidarKind::kOuster;
-  Stamp start;  ///< time of the sweep's first measurement
-  Stamp end;    ///< time the sweep is complete (what a driver publishes at)
+  Stamp start;          ///< time of the sweep's first measurement
+  Stamp end;            ///< time the sweep is complete (what a driver publishes at)
   uint32_t height = 1;  ///< rows of an organized cloud (Ouster: 128 beams, row-major); 1 if not
   std::vector<LidarPoint> points;
 

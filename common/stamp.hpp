@@ -15,7 +15,9 @@ struct Stamp {
   constexpr double sec() const { return static_cast<double>(ns) * 1e-9; }
 
   /// Seconds from `other` to this stamp (positive when this is later).
-  constexpr double sec_since(Stamp other) const { return static_cast<double>(ns - other.ns) * 1e-9; }
+  constexpr double sec_since(Stamp other) const {
+    return static_cast<double>(ns - other.ns) * 1e-9;
+  }
   constexpr Stamp plus_ns(int64_t dt_ns) const { return Stamp{ns + dt_ns}; }
 
   constexpr auto operator<=>(const Stamp&) const = default;
