@@ -40,6 +40,7 @@ SimSource::SimSource(const SimConfig& config) : config_(config) {
   validate(config_);
   const SequenceSpec spec = make_sequence_spec(config_.sequence, config_.seed);
   t0_ = common::Stamp::from_sec(config_.start_time_s);
+  seed_ = spec.seed;
   trajectory_ = std::make_unique<SimTrajectory>(spec, config_.duration_s);
   scene_ = std::make_unique<Scene>(generate_scene(*trajectory_, spec.seed, config_.scene));
   lidar_ = make_lidar(config_, *scene_, *trajectory_, derive_seed(spec.seed, 3));
@@ -67,7 +68,7 @@ std::string SimSource::describe() const {
   std::string sensor = config_.lidar == common::LidarKind::kOuster
                            ? "os1-128x" + std::to_string(config_.ouster.columns)
                            : std::string("mid-70");
-  return "sim " + config_.sequence + " " + sensor + " " + std::to_string(config_.duration_s) + " s";
+  return "sim " + config_.sequence + " " + sensor;
 }
 
 common::StampedPose SimSource::ground_truth(common::Stamp stamp) const {

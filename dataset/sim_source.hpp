@@ -40,6 +40,8 @@ class SimSource final : public common::SensorSource {
   const Scene& scene() const { return *scene_; }
   const SimConfig& config() const { return config_; }
   common::Stamp t0() const { return t0_; }
+  /// The seed in effect (the sequence's own when the config says 0).
+  uint64_t seed() const { return seed_; }
   int64_t scan_count() const { return scan_count_; }
   int64_t imu_count() const { return imu_count_; }
 
@@ -51,6 +53,7 @@ class SimSource final : public common::SensorSource {
  private:
   SimConfig config_;
   common::Stamp t0_;
+  uint64_t seed_ = 0;
   std::unique_ptr<SimTrajectory> trajectory_;
   std::unique_ptr<Scene> scene_;
   std::unique_ptr<LidarSimulator> lidar_;
