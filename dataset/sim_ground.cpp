@@ -82,6 +82,12 @@ double GroundField::max_slope() const {
   return s;
 }
 
+double GroundField::max_curvature() const {
+  double s = 0.0;
+  for (const auto& w : waves_) s += std::abs(w.amp_m) * w.k_radpm.squaredNorm();
+  return s;
+}
+
 double GroundField::max_abs_height_m() const {
   double s = 0.0;
   for (const auto& w : waves_) s += std::abs(w.amp_m);

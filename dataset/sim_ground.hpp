@@ -25,6 +25,8 @@ class GroundField {
   Eigen::Matrix2d hessian(const Eigen::Vector2d& xy) const;
   /// An upper bound of |grad h| anywhere.
   double max_slope() const;
+  /// An upper bound of the Hessian's norm anywhere [1/m].
+  double max_curvature() const;
   /// An upper bound of |h| anywhere [m].
   double max_abs_height_m() const;
 

@@ -384,6 +384,18 @@ void Scene::build_grid() {
       for (int x = x0; x <= x1; ++x) ++counts[static_cast<size_t>(y * grid_.nx + x) + 1];
     grid_.top_m = std::max(grid_.top_m, p.center_m.z() + p.half_m.z());
   }
+  grid_.solids_top_m.assign(cells, -std::numeric_limits<float>::infinity());
+  for (const auto& p : primitives_) {
+    int x0, x1, y0, y1;
+    cell_range(p, x0, x1, y0, y1);
+    const auto top = static_cast<float>(p.center_m.z() + p.half_m.z());
+    for (int y = y0; y <= y1; ++y) {
+      for (int x = x0; x <= x1; ++x) {
+        float& t = grid_.solids_top_m[static_cast<size_t>(y * grid_.nx + x)];
+        t = std::max(t, top);
+      }
+    }
+  }
   for (size_t c = 0; c < cells; ++c) counts[c + 1] += counts[c];
   grid_.offsets = counts;
   grid_.indices.resize(counts.back());
@@ -395,16 +407,21 @@ void Scene::build_grid() {
         grid_.indices[counts[static_cast<size_t>(y * grid_.nx + x)]++] = i;
   }
 
-  // Terrain bound per cell: the highest of 9 samples plus what the slope allows in between.
+  // Terrain bound per cell. Every point of a cell lies within r of one of 9 samples spaced half
+  // a cell apart, so by Taylor h <= h_s + |grad h_s| r + curvature r^2 / 2 there.
   grid_.ground_top_m.resize(cells);
-  const double slack = ground_.max_slope() * grid_.cell_m * 0.5 + 1e-3;
+  const double r = grid_.cell_m * 0.25 * std::sqrt(2.0);
+  const double slack = 0.5 * ground_.max_curvature() * r * r + 1e-4;
   for (int y = 0; y < grid_.ny; ++y) {
     for (int x = 0; x < grid_.nx; ++x) {
       double top = -kInf;
-      for (int j = 0; j <= 2; ++j)
-        for (int i = 0; i <= 2; ++i)
-          top = std::max(
-              top, ground_.height_m(lo + grid_.cell_m * Eigen::Vector2d(x + 0.5 * i, y + 0.5 * j)));
+      for (int j = 0; j <= 2; ++j) {
+        for (int i = 0; i <= 2; ++i) {
+          Eigen::Vector2d grad;
+          const Eigen::Vector2d xy = lo + grid_.cell_m * Eigen::Vector2d(x + 0.5 * i, y + 0.5 * j);
+          top = std::max(top, ground_.height_and_gradient(xy, grad) + grad.norm() * r);
+        }
+      }
       grid_.ground_top_m[static_cast<size_t>(y * grid_.nx + x)] = static_cast<float>(top + slack);
     }
   }
@@ -484,7 +501,9 @@ bool SceneRaycaster::cast(const Eigen::Vector3d& o, const Eigen::Vector3d& d, do
     const auto cell = static_cast<size_t>(iy * grid.nx + ix);
     const double z_a = o.z() + d.z() * t_enter, z_b = o.z() + d.z() * t_exit;
     const double z_min = std::min(z_a, z_b), z_max = std::max(z_a, z_b);
-    for (uint32_t k = grid.offsets[cell]; k < grid.offsets[cell + 1]; ++k) {
+    const bool over_solids = z_min > grid.solids_top_m[cell];
+    for (uint32_t k = over_solids ? grid.offsets[cell + 1] : grid.offsets[cell];
+         k < grid.offsets[cell + 1]; ++k) {
       const uint32_t idx = grid.indices[k];
       if (mailbox_[idx] == ray_id_) continue;
       // Cull by height: the ray passes over or under this solid within the cell. Not marked as

@@ -77,6 +77,7 @@ class Scene {
         offsets;  ///< CSR: primitives of cell c are indices[offsets[c]..offsets[c+1])
     std::vector<uint32_t> indices;
     std::vector<float> ground_top_m;  ///< an upper bound of the terrain height in each cell
+    std::vector<float> solids_top_m;  ///< the highest solid in each cell (-inf if none)
     double top_m = 0.0;               ///< nothing in the scene is higher
   };
   const Grid& grid() const { return grid_; }
