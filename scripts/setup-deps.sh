@@ -10,7 +10,7 @@ PACKAGES=(
   libeigen3-dev libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev
   # ROS1 bags (C++ reader/writer and the Python peer used as a test oracle)
   librosbag-storage-dev libsensor-msgs-dev libstd-msgs-dev
-  python3-rosbag python3-genpy python3-genmsg python3-numpy
+  python3-rosbag python3-genpy python3-genmsg python3-numpy python3-sensor-msgs
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev time
 )
