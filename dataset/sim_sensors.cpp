@@ -61,9 +61,12 @@ void LidarSimulator::measure(const Eigen::Isometry3d& T_world_lidar,
   const double reach_m = max_range_m * std::sqrt(hit.reflectivity / kReferenceReflectivity);
   if (hit.range_m < min_range_m || hit.range_m > reach_m) return;
   const double range_m = noise_m > 0.0 ? hit.range_m + noise_m * rng_.normal() : hit.range_m;
+  if (range_m < min_range_m) return;
   const double cos_incidence = std::abs(hit.normal.dot(dir_world));
   point.p_lidar = (range_m * dir_lidar).cast<float>();
-  point.range_mm = static_cast<uint32_t>(std::lround(std::max(range_m, 0.0) * 1000.0));
+  // The range channel as a driver derives it from the published (float) coordinates.
+  point.range_mm =
+      static_cast<uint32_t>(std::llround(point.p_lidar.cast<double>().norm() * 1000.0));
   point.reflectivity = to_u16(255.0 * hit.reflectivity);
   point.intensity = static_cast<float>(3000.0 * hit.reflectivity * cos_incidence /
                                        (1.0 + 0.01 * range_m * range_m));
@@ -154,7 +157,10 @@ common::LidarScan LivoxSimulator::scan(int64_t k, common::Stamp t0) {
     const double t_s = scan.start.sec_since(t0) + p.offset_ns * 1e-9;
     measure(lidar_pose(t_s), direction(t_s), config_.min_range_m, config_.max_range_m,
             config_.range_noise_m, p);
-    p.ambient = 0;  // the Mid-70 reports no ambient channel
+    // The Mid-70 reports an 8-bit reflectivity and nothing else: no ambient, no separate signal.
+    p.ambient = 0;
+    p.reflectivity = std::min<uint16_t>(p.reflectivity, 255);
+    p.intensity = static_cast<float>(p.reflectivity);
   }
   return scan;
 }
