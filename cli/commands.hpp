@@ -8,6 +8,7 @@ namespace qlio::cli {
 // throws common::InputError (reported as "qlio <cmd>: error: ...", exit 2) on bad input.
 void add_sim_command(CLI::App& app);
 void add_eval_command(CLI::App& app);
+void add_inspect_command(CLI::App& app);
 
 /// Runs the front command with the given arguments; returns the process exit code.
 int run_main(int argc, char** argv);

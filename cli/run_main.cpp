@@ -11,6 +11,7 @@ int run_main(int argc, char** argv) {
   app.require_subcommand(1);
   add_sim_command(app);
   add_eval_command(app);
+  add_inspect_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,260 @@
+#include "dataset/profile.hpp"
+
+#include <fmt/format.h>
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <utility>
+#include <vector>
+
+#include "common/error.hpp"
+#include "common/geometry.hpp"
+
+#ifndef QLIO_DEFAULT_CONFIG_DIR
+#error "QLIO_DEFAULT_CONFIG_DIR must be defined by the build (dataset/CMakeLists.txt)"
+#endif
+
+namespace qlio::dataset {
+namespace {
+
+/// A rotation further than this from its nearest rotation is a typo, not rounding.
+constexpr double kMaxRotationDeviation = 1e-3;
+constexpr double kMaxScanPeriodS = 1.0;
+
+using common::InputError;
+
+/// Parsing context: the document name and the key path, for error messages.
+struct Context {
+  std::string source;
+
+  [[noreturn]] void fail(std::string_view key, std::string_view problem) const {
+    throw InputError(fmt::format("{}: dataset.{}: {}", source, key, problem));
+  }
+};
+
+template <typename Enum, size_t N>
+Enum parse_enum(const Context& ctx, std::string_view key, const YAML::Node& node,
+                const std::array<std::pair<std::string_view, Enum>, N>& names) {
+  const std::string value = node.as<std::string>();
+  for (const auto& [name, e] : names) {
+    if (value == name) return e;
+  }
+  std::string valid;
+  for (const auto& [name, e] : names) valid += (valid.empty() ? "" : ", ") + std::string(name);
+  ctx.fail(key, fmt::format("unknown value '{}' (valid: {})", value, valid));
+}
+
+template <typename T>
+T scalar(const Context& ctx, std::string_view key, const YAML::Node& node) {
+  if (!node.IsScalar()) ctx.fail(key, "expected a scalar value");
+  try {
+    return node.as<T>();
+  } catch (const YAML::Exception&) {
+    ctx.fail(key, fmt::format("cannot read '{}' as a {}", node.Scalar(),
+                              std::is_same_v<T, double> ? "number" : "non-negative integer"));
+  }
+}
+
+std::vector<double> number_list(const Context& ctx, std::string_view key, const YAML::Node& node,
+                                size_t size) {
+  if (!node.IsSequence() || node.size() != size) {
+    ctx.fail(key, fmt::format("expected a list of {} numbers", size));
+  }
+  std::vector<double> values;
+  for (const auto& item : node) values.push_back(scalar<double>(ctx, key, item));
+  return values;
+}
+
+void reject_unknown_keys(const Context& ctx, std::string_view where, const YAML::Node& map,
+                         const std::set<std::string>& known) {
+  for (const auto& entry : map) {
+    const auto key = entry.first.as<std::string>();
+    if (known.count(key) != 0) continue;
+    std::string valid;
+    for (const auto& k : known) valid += (valid.empty() ? "" : ", ") + k;
+    ctx.fail(where.empty() ? key : fmt::format("{}.{}", where, key),
+             fmt::format("unknown key (valid keys: {})", valid));
+  }
+}
+
+Eigen::Matrix3d parse_rotation(const Context& ctx, const YAML::Node& node) {
+  constexpr std::string_view kKey = "T_body_lidar.rotation";
+  if (!node.IsSequence() || node.size() != 3) ctx.fail(kKey, "expected 3 rows of 3 numbers");
+  Eigen::Matrix3d M;
+  for (int r = 0; r < 3; ++r) {
+    const auto row = number_list(ctx, kKey, node[r], 3);
+    for (int c = 0; c < 3; ++c) M(r, c) = row[c];
+  }
+  const Eigen::Matrix3d R = common::nearest_rotation(M);
+  const double deviation = (R - M).cwiseAbs().maxCoeff();
+  if (!std::isfinite(deviation) || deviation > kMaxRotationDeviation || M.determinant() <= 0.0) {
+    ctx.fail(kKey, fmt::format("not a rotation matrix (max deviation from the nearest rotation "
+                               "{:.3g}, determinant {:.6g})",
+                               deviation, M.determinant()));
+  }
+  return R;
+}
+
+Eigen::Isometry3d parse_extrinsic(const Context& ctx, const YAML::Node& node) {
+  if (!node.IsMap()) ctx.fail("T_body_lidar", "expected a map with rotation and translation_m");
+  reject_unknown_keys(ctx, "T_body_lidar", node, {"rotation", "translation_m"});
+  if (!node["rotation"] || !node["translation_m"]) {
+    ctx.fail("T_body_lidar", "needs both rotation and translation_m");
+  }
+  const auto t = number_list(ctx, "T_body_lidar.translation_m", node["translation_m"], 3);
+  return common::make_pose(parse_rotation(ctx, node["rotation"]), {t[0], t[1], t[2]});
+}
+
+uint32_t positive_count(const Context& ctx, std::string_view key, const YAML::Node& node) {
+  const auto value = scalar<uint32_t>(ctx, key, node);
+  if (value == 0) ctx.fail(key, "must be positive");
+  return value;
+}
+
+std::string non_empty(const Context& ctx, std::string_view key, const YAML::Node& node) {
+  auto value = scalar<std::string>(ctx, key, node);
+  if (value.empty()) ctx.fail(key, "must not be empty");
+  return value;
+}
+
+constexpr std::array<std::pair<std::string_view, common::LidarKind>, 2> kLidarNames{{
+    {"ouster", common::LidarKind::kOuster},
+    {"livox", common::LidarKind::kLivox},
+}};
+constexpr std::array<std::pair<std::string_view, LidarStamp>, 2> kStampNames{{
+    {"sweep_end", LidarStamp::kSweepEnd},
+    {"sweep_start", LidarStamp::kSweepStart},
+}};
+
+const std::set<std::string> kDatasetKeys = {"name",           "lidar",          "lidar_topic",
+                                            "imu_topic",      "lidar_frame_id", "imu_frame_id",
+                                            "lidar_stamp",    "scan_period_s",  "T_body_lidar",
+                                            "ouster_columns", "ouster_rings"};
+const std::vector<std::string> kRequiredKeys = {"lidar", "lidar_topic", "imu_topic", "lidar_stamp",
+                                                "T_body_lidar"};
+
+void parse_strings(const Context& ctx, const YAML::Node& d, DatasetProfile& p) {
+  if (d["name"]) p.name = non_empty(ctx, "name", d["name"]);
+  p.lidar_topic = non_empty(ctx, "lidar_topic", d["lidar_topic"]);
+  p.imu_topic = non_empty(ctx, "imu_topic", d["imu_topic"]);
+  if (d["lidar_frame_id"]) p.lidar_frame_id = non_empty(ctx, "lidar_frame_id", d["lidar_frame_id"]);
+  if (d["imu_frame_id"]) p.imu_frame_id = non_empty(ctx, "imu_frame_id", d["imu_frame_id"]);
+  if (p.lidar_topic == p.imu_topic) ctx.fail("imu_topic", "must differ from lidar_topic");
+}
+
+void parse_sensor(const Context& ctx, const YAML::Node& d, DatasetProfile& p) {
+  p.lidar = parse_enum(ctx, "lidar", d["lidar"], kLidarNames);
+  p.lidar_stamp = parse_enum(ctx, "lidar_stamp", d["lidar_stamp"], kStampNames);
+  if (d["scan_period_s"]) {
+    p.scan_period_s = scalar<double>(ctx, "scan_period_s", d["scan_period_s"]);
+    if (!(p.scan_period_s > 0.0 && p.scan_period_s <= kMaxScanPeriodS)) {
+      ctx.fail("scan_period_s", fmt::format("must be in (0, {}] s", kMaxScanPeriodS));
+    }
+  }
+  for (const char* key : {"ouster_columns", "ouster_rings"}) {
+    if (d[key] && p.lidar != common::LidarKind::kOuster) {
+      ctx.fail(key, "only applies to lidar: ouster");
+    }
+  }
+  if (d["ouster_columns"])
+    p.ouster_columns = positive_count(ctx, "ouster_columns", d["ouster_columns"]);
+  if (d["ouster_rings"]) p.ouster_rings = positive_count(ctx, "ouster_rings", d["ouster_rings"]);
+  p.T_body_lidar = parse_extrinsic(ctx, d["T_body_lidar"]);
+}
+
+DatasetProfile parse_section(const Context& ctx, const YAML::Node& d, std::string_view name) {
+  if (!d.IsMap())
+    throw InputError(fmt::format("{}: dataset: expected a map of settings", ctx.source));
+  reject_unknown_keys(ctx, "", d, kDatasetKeys);
+  for (const auto& key : kRequiredKeys) {
+    if (!d[key]) ctx.fail(key, "missing (required)");
+  }
+  DatasetProfile p;
+  p.name = std::string(name);
+  parse_strings(ctx, d, p);
+  parse_sensor(ctx, d, p);
+  return p;
+}
+
+bool is_bare_name(std::string_view arg) {
+  const std::filesystem::path path{std::string(arg)};
+  return arg.find('/') == std::string_view::npos && path.extension() != ".yaml" &&
+         path.extension() != ".yml";
+}
+
+std::string available_profiles(const std::filesystem::path& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, ec)) {
+    if (entry.path().extension() == ".yaml") names.push_back(entry.path().stem().string());
+  }
+  std::sort(names.begin(), names.end());
+  std::string list;
+  for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
+  return list.empty() ? "none" : list;
+}
+
+std::string read_text_file(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(fmt::format("{}: cannot open the profile file", path.string()));
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+}  // namespace
+
+std::string_view to_string(LidarStamp stamp) {
+  return stamp == LidarStamp::kSweepEnd ? "sweep_end" : "sweep_start";
+}
+
+int64_t DatasetProfile::scan_period_ns() const { return std::llround(scan_period_s * 1e9); }
+
+std::filesystem::path dataset_config_dir() {
+  const char* env = std::getenv("QLIO_CONFIG_DIR");
+  if (env != nullptr && *env != '\0') return env;
+  return QLIO_DEFAULT_CONFIG_DIR;
+}
+
+DatasetProfile parse_dataset_profile(std::string_view yaml_text, std::string_view source,
+                                     std::string_view default_name) {
+  const Context ctx{std::string(source)};
+  YAML::Node root;
+  try {
+    root = YAML::Load(std::string(yaml_text));
+  } catch (const YAML::Exception& e) {
+    throw InputError(fmt::format("{}: invalid YAML: {}", source, e.what()));
+  }
+  if (!root.IsMap() || !root["dataset"]) {
+    throw InputError(fmt::format("{}: no top-level 'dataset:' section", source));
+  }
+  try {
+    return parse_section(ctx, root["dataset"], default_name);
+  } catch (const YAML::Exception& e) {
+    throw InputError(fmt::format("{}: dataset: {}", source, e.what()));
+  }
+}
+
+DatasetProfile load_dataset_profile(std::string_view name_or_path) {
+  if (name_or_path.empty()) throw InputError("dataset profile: empty name");
+  std::filesystem::path path{std::string(name_or_path)};
+  if (is_bare_name(name_or_path)) {
+    const auto dir = dataset_config_dir();
+    path = dir / (std::string(name_or_path) + ".yaml");
+    if (!std::filesystem::is_regular_file(path)) {
+      throw InputError(fmt::format("dataset profile '{}': no {} (profiles in {}: {})", name_or_path,
+                                   path.string(), dir.string(), available_profiles(dir)));
+    }
+  } else if (!std::filesystem::is_regular_file(path)) {
+    throw InputError(fmt::format("{}: profile file not found", path.string()));
+  }
+  return parse_dataset_profile(read_text_file(path), path.string(), path.stem().string());
+}
+
+}  // namespace qlio::dataset

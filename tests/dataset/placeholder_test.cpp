@@ -1,3 +1,0 @@
-#include <gtest/gtest.h>
-
-TEST(Placeholder, BuildsAndLinks) { EXPECT_EQ(1 + 1, 2); }
