@@ -14,20 +14,15 @@
 #include "common/geometry.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "tests/cli/cli_test_util.hpp"
 
 namespace qlio::cli {
 namespace {
 
 using ::testing::HasSubstr;
 
-/// A fresh file path in a directory of this test's own (tests may run in parallel).
 std::filesystem::path temp_path(const std::string& file_name) {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::filesystem::path dir =
-      std::filesystem::path(::testing::TempDir()) /
-      ("qlio_eval_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
-  return dir / file_name;
+  return test::scratch_path("qlio_eval", file_name);
 }
 
 /// A 3D curve at 10 Hz, and a noisy estimate of it in another world frame at a later clock.
@@ -61,29 +56,12 @@ Files write_gt_and_estimate(double scale_est_gt = 1.0, int64_t est_clock_shift_n
   return files;
 }
 
-struct RunResult {
-  int exit_code = 0;
-  std::string out;
-  std::string err;
-};
-
-RunResult run(std::vector<std::string> args) {
-  args.insert(args.begin(), "qlio");
-  std::vector<char*> argv;
-  for (std::string& arg : args) argv.push_back(arg.data());
-  argv.push_back(nullptr);
-  ::testing::internal::CaptureStdout();
-  ::testing::internal::CaptureStderr();
-  RunResult result;
-  result.exit_code = run_main(static_cast<int>(args.size()), argv.data());
-  result.out = ::testing::internal::GetCapturedStdout();
-  result.err = ::testing::internal::GetCapturedStderr();
-  return result;
-}
+using RunResult = test::CliRun;
+constexpr auto run = test::run_qlio;
 
 nlohmann::json run_json(const std::vector<std::string>& args) {
   const RunResult result = run(args);
-  EXPECT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_EQ(result.code, 0) << result.err;
   return nlohmann::json::parse(result.out);
 }
 
@@ -143,7 +121,7 @@ TEST(EvalCommand, Sim3OffsetAndUnitsByName) {
 TEST(EvalCommand, PrintsATableByDefault) {
   const Files files = write_gt_and_estimate();
   const RunResult result = run({"eval", "--gt", files.gt.string(), "--est", files.est.string()});
-  EXPECT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_EQ(result.code, 0) << result.err;
   EXPECT_THAT(result.out, HasSubstr("600 matched"));
   EXPECT_THAT(result.out, HasSubstr("ATE trans [m]"));
   EXPECT_THAT(result.out, HasSubstr("RPE rot [deg]"));
@@ -168,7 +146,7 @@ TEST(EvalCommand, BadArgumentsExitNonZero) {
   };
   for (const auto& args : bad) {
     const RunResult result = run(args);
-    EXPECT_NE(result.exit_code, 0) << ::testing::PrintToString(args);
+    EXPECT_NE(result.code, 0) << ::testing::PrintToString(args);
     EXPECT_FALSE(result.err.empty()) << ::testing::PrintToString(args);
   }
 }
@@ -178,16 +156,16 @@ TEST(EvalCommand, BadFilesAndUnmatchedStampsExplainThemselves) {
   const Files files = write_gt_and_estimate(1.0, 1'550'000'000);
   const std::string missing = temp_path("missing.tum").string();
   const RunResult no_file = run({"eval", "--gt", missing, "--est", files.est.string()});
-  EXPECT_EQ(no_file.exit_code, 2);
+  EXPECT_EQ(no_file.code, 2);
   EXPECT_THAT(no_file.err, HasSubstr(missing));
   const RunResult unmatched = run({"eval", "--gt", files.gt.string(), "--est", files.est.string()});
-  EXPECT_EQ(unmatched.exit_code, 2);
+  EXPECT_EQ(unmatched.code, 2);
   EXPECT_THAT(unmatched.err, HasSubstr("only 0 of 600 poses"));
   EXPECT_THAT(unmatched.err, HasSubstr("--offset"));
   EXPECT_THAT(unmatched.err, HasSubstr("--max-diff"));
   const RunResult fixed =
       run({"eval", "--gt", files.gt.string(), "--est", files.est.string(), "--offset", "-1.55"});
-  EXPECT_EQ(fixed.exit_code, 0) << fixed.err;
+  EXPECT_EQ(fixed.code, 0) << fixed.err;
 }
 
 }  // namespace

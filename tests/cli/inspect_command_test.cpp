@@ -8,6 +8,7 @@
 
 #include "cli/commands.hpp"
 #include "dataset/bag_writer.hpp"
+#include "tests/cli/cli_test_util.hpp"
 #include "tests/dataset/bag_test_util.hpp"
 
 namespace qlio::cli {
@@ -17,24 +18,8 @@ using testing::AllOf;
 using testing::HasSubstr;
 namespace bt = dataset::bag_test;
 
-struct CommandResult {
-  int code = 0;
-  std::string out;
-  std::string err;
-};
-
-CommandResult qlio(std::vector<std::string> args) {
-  args.insert(args.begin(), "qlio");
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  testing::internal::CaptureStdout();
-  testing::internal::CaptureStderr();
-  CommandResult run;
-  run.code = run_main(static_cast<int>(argv.size()), argv.data());
-  run.out = testing::internal::GetCapturedStdout();
-  run.err = testing::internal::GetCapturedStderr();
-  return run;
-}
+using CommandResult = test::CliRun;
+constexpr auto qlio = test::run_qlio;
 
 /// A profile file for the small test clouds (4 rings x 8 columns).
 std::string write_profile(const bt::TempDir& dir) {

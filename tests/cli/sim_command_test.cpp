@@ -11,23 +11,10 @@
 #include "dataset/profile.hpp"
 #include "dataset/sim_source.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "tests/cli/cli_test_util.hpp"
 
 namespace qlio::cli {
 namespace {
-
-int run(std::vector<std::string> args) {
-  args.insert(args.begin(), "qlio");
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  return run_main(static_cast<int>(argv.size()), argv.data());
-}
-
-std::filesystem::path temp_dir(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("qlio_test_" + name + "_" + std::to_string(::getpid()));
-  std::filesystem::remove_all(dir);
-  return dir;
-}
 
 struct SensorCase {
   std::string sensor;
@@ -42,12 +29,13 @@ class SimCommandTest : public testing::TestWithParam<SensorCase> {};
 // exactly what the simulator streams: the same points, every field, and the same timestamps.
 TEST_P(SimCommandTest, GeneratedBagReadsBackIdentically) {
   const SensorCase& c = GetParam();
-  const auto dir = temp_dir("sim_" + c.sensor);
-  testing::internal::CaptureStdout();
-  ASSERT_EQ(run({"sim", "--sequence", "night13", "--sensor", c.sensor, "--duration", "1.2",
-                 "--columns", "512", "--out", dir.string(), "--json"}),
-            0);
-  const auto summary = nlohmann::json::parse(testing::internal::GetCapturedStdout());
+  const test::TempDir tmp;
+  const auto& dir = tmp.path();
+  const test::CliRun run =
+      test::run_qlio({"sim", "--sequence", "night13", "--sensor", c.sensor, "--duration", "1.2",
+                      "--columns", "512", "--out", dir.string(), "--json"});
+  ASSERT_EQ(run.code, 0) << run.err;
+  const auto summary = nlohmann::json::parse(run.out);
   EXPECT_EQ(summary["scans"].get<int>(), 12);
   EXPECT_EQ(summary["imu_samples"].get<int>(), 481);
   ASSERT_TRUE(std::filesystem::exists(dir / "night13.bag"));
@@ -101,7 +89,6 @@ TEST_P(SimCommandTest, GeneratedBagReadsBackIdentically) {
               1e-9);
     EXPECT_LT((csv[i].T_world_body.linear() - truth[i].T_world_body.linear()).norm(), 1e-9);
   }
-  std::filesystem::remove_all(dir);
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -111,18 +98,25 @@ INSTANTIATE_TEST_SUITE_P(
     [](const testing::TestParamInfo<SensorCase>& info) { return info.param.sensor; });
 
 TEST(SimCommand, BadArgumentsAreRejectedWithNonZeroExit) {
-  const auto dir = temp_dir("sim_bad");
-  testing::internal::CaptureStderr();
-  EXPECT_NE(run({"sim", "--sequence", "day99", "--out", dir.string()}), 0);
-  EXPECT_NE(run({"sim", "--sensor", "velodyne", "--out", dir.string()}), 0);
-  EXPECT_NE(run({"sim", "--columns", "1000", "--out", dir.string()}), 0);
-  EXPECT_NE(run({"sim", "--duration", "-3", "--out", dir.string()}), 0);
-  EXPECT_NE(run({"sim", "--sensor", "livox", "--profile", "mcd-ouster", "--out", dir.string()}), 0);
-  const std::string err = testing::internal::GetCapturedStderr();
+  const test::TempDir tmp;
+  const auto& dir = tmp.path();
+  std::string err;
+  const std::vector<std::vector<std::string>> bad_args = {
+      {"--sequence", "day99"},
+      {"--sensor", "velodyne"},
+      {"--columns", "1000"},
+      {"--duration", "-3"},
+      {"--sensor", "livox", "--profile", "mcd-ouster"}};
+  for (const auto& bad : bad_args) {
+    std::vector<std::string> args = {"sim", "--out", dir.string()};
+    args.insert(args.end(), bad.begin(), bad.end());
+    const test::CliRun run = test::run_qlio(args);
+    EXPECT_NE(run.code, 0) << bad.front();
+    err += run.err;
+  }
   EXPECT_NE(err.find("day99"), std::string::npos);
   EXPECT_NE(err.find("profile 'mcd-ouster' is for a ouster LiDAR"), std::string::npos) << err;
   EXPECT_FALSE(std::filesystem::exists(dir / "day02.bag"));
-  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

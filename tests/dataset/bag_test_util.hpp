@@ -14,6 +14,7 @@
 #include "common/sensor_data.hpp"
 #include "dataset/profile.hpp"
 #include "dataset/ros_decode.hpp"
+#include "tests/test_util.hpp"
 
 namespace qlio::dataset::bag_test {
 
@@ -21,27 +22,7 @@ inline constexpr int64_t kBaseNs = 1'700'000'000'123'456'789;  // an arbitrary e
 inline constexpr int64_t kPeriodNs = 100'000'000;              // 10 Hz scans
 inline constexpr int64_t kImuStepNs = 2'500'000;               // 400 Hz IMU
 
-/// A scratch directory removed with everything in it at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    static std::atomic<int> counter{0};
-    path_ = std::filesystem::temp_directory_path() /
-            ("qlio-bag-test-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-
-  std::filesystem::path file(const std::string& name) const { return path_ / name; }
-
- private:
-  std::filesystem::path path_;
-};
+using test::TempDir;
 
 inline std::vector<char> read_bytes(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);

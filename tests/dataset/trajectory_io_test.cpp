@@ -15,20 +15,15 @@
 
 #include "common/error.hpp"
 #include "common/geometry.hpp"
+#include "tests/test_util.hpp"
 
 namespace qlio::dataset {
 namespace {
 
 using ::testing::HasSubstr;
 
-/// A fresh file path in a directory of this test's own (tests may run in parallel).
 std::filesystem::path temp_path(const std::string& file_name) {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::filesystem::path dir =
-      std::filesystem::path(::testing::TempDir()) /
-      ("qlio_trajectory_io_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
-  return dir / file_name;
+  return test::scratch_path("qlio_trajectory_io", file_name);
 }
 
 std::filesystem::path write_text(const std::string& file_name, const std::string& text) {
