@@ -7,6 +7,7 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 qlio="${QLIO_BUILD_DIR:-$root/build}/cli/qlio"
 out="${1:-$(mktemp -d)}"
+mkdir -p "$out"
 duration="${QLIO_BENCH_DURATION:-60}"
 [ -x "$qlio" ] || { echo "build first: scripts/build.sh" >&2; exit 1; }
 printf "%-18s %-8s %10s %10s %12s %14s %12s\n" case bag wall_s ratio pts/scan returns/scan bag_MB/s
