@@ -95,6 +95,24 @@ struct CustomMsg {
 
 // ---- Message types ----
 
+// The std_msgs/Header definition as gencpp embeds it in every stamped message's full text.
+#define QLIO_ROS_STD_MSGS_HEADER_DEFINITION                                                     \
+  "================================================================================\n"          \
+  "MSG: std_msgs/Header\n"                                                                      \
+  "# Standard metadata for higher-level stamped data types.\n"                                  \
+  "# This is generally used to communicate timestamped data \n"                                 \
+  "# in a particular coordinate frame.\n"                                                       \
+  "# \n"                                                                                        \
+  "# sequence ID: consecutively increasing ID \n"                                               \
+  "uint32 seq\n"                                                                                \
+  "#Two-integer timestamp that is expressed as:\n"                                              \
+  "# * stamp.sec: seconds (stamp_secs) since epoch (in Python the variable is called 'secs')\n" \
+  "# * stamp.nsec: nanoseconds since stamp_secs (in Python the variable is called 'nsecs')\n"   \
+  "# time-handling sugar is provided by the client library\n"                                   \
+  "time stamp\n"                                                                                \
+  "#Frame this data is associated with\n"                                                       \
+  "string frame_id\n"
+
 inline constexpr const char* kPointCloud2Definition =
     "# This message holds a collection of N-dimensional points, which may\n"
     "# contain additional information such as normals, intensity, etc. The\n"
@@ -123,22 +141,7 @@ inline constexpr const char* kPointCloud2Definition =
     "uint8[] data         # Actual point data, size is (row_step*height)\n"
     "\n"
     "bool is_dense        # True if there are no invalid points\n"
-    "\n"
-    "================================================================================\n"
-    "MSG: std_msgs/Header\n"
-    "# Standard metadata for higher-level stamped data types.\n"
-    "# This is generally used to communicate timestamped data \n"
-    "# in a particular coordinate frame.\n"
-    "# \n"
-    "# sequence ID: consecutively increasing ID \n"
-    "uint32 seq\n"
-    "#Two-integer timestamp that is expressed as:\n"
-    "# * stamp.sec: seconds (stamp_secs) since epoch (in Python the variable is called 'secs')\n"
-    "# * stamp.nsec: nanoseconds since stamp_secs (in Python the variable is called 'nsecs')\n"
-    "# time-handling sugar is provided by the client library\n"
-    "time stamp\n"
-    "#Frame this data is associated with\n"
-    "string frame_id\n"
+    "\n" QLIO_ROS_STD_MSGS_HEADER_DEFINITION
     "\n"
     "================================================================================\n"
     "MSG: sensor_msgs/PointField\n"
@@ -188,22 +191,7 @@ inline constexpr const char* kImuDefinition =
     "\n"
     "geometry_msgs/Vector3 linear_acceleration\n"
     "float64[9] linear_acceleration_covariance # Row major x, y z \n"
-    "\n"
-    "================================================================================\n"
-    "MSG: std_msgs/Header\n"
-    "# Standard metadata for higher-level stamped data types.\n"
-    "# This is generally used to communicate timestamped data \n"
-    "# in a particular coordinate frame.\n"
-    "# \n"
-    "# sequence ID: consecutively increasing ID \n"
-    "uint32 seq\n"
-    "#Two-integer timestamp that is expressed as:\n"
-    "# * stamp.sec: seconds (stamp_secs) since epoch (in Python the variable is called 'secs')\n"
-    "# * stamp.nsec: nanoseconds since stamp_secs (in Python the variable is called 'nsecs')\n"
-    "# time-handling sugar is provided by the client library\n"
-    "time stamp\n"
-    "#Frame this data is associated with\n"
-    "string frame_id\n"
+    "\n" QLIO_ROS_STD_MSGS_HEADER_DEFINITION
     "\n"
     "================================================================================\n"
     "MSG: geometry_msgs/Quaternion\n"
@@ -237,22 +225,7 @@ inline constexpr const char* kCustomMsgDefinition =
     "uint8[3]  rsvd            # Reserved use\n"
     "CustomPoint[] points      # Pointcloud data\n"
     "\n"
-    "\n"
-    "================================================================================\n"
-    "MSG: std_msgs/Header\n"
-    "# Standard metadata for higher-level stamped data types.\n"
-    "# This is generally used to communicate timestamped data \n"
-    "# in a particular coordinate frame.\n"
-    "# \n"
-    "# sequence ID: consecutively increasing ID \n"
-    "uint32 seq\n"
-    "#Two-integer timestamp that is expressed as:\n"
-    "# * stamp.sec: seconds (stamp_secs) since epoch (in Python the variable is called 'secs')\n"
-    "# * stamp.nsec: nanoseconds since stamp_secs (in Python the variable is called 'nsecs')\n"
-    "# time-handling sugar is provided by the client library\n"
-    "time stamp\n"
-    "#Frame this data is associated with\n"
-    "string frame_id\n"
+    "\n" QLIO_ROS_STD_MSGS_HEADER_DEFINITION
     "\n"
     "================================================================================\n"
     "MSG: livox_ros_driver/CustomPoint\n"
