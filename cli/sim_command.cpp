@@ -2,10 +2,17 @@
 #include <fmt/format.h>
 
 #include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <mutex>
 #include <nlohmann/json.hpp>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "cli/commands.hpp"
 #include "common/error.hpp"
@@ -55,6 +62,78 @@ class ProgressLine {
   using Clock = std::chrono::steady_clock;
   double total_s_;
   Clock::time_point last_;
+};
+
+/// Writes the bag on a second thread so that ray casting and disk I/O overlap. Batches of events
+/// (one sweep and the IMU samples before it) pass through a short bounded queue; an error in the
+/// writer is rethrown by push() or finish().
+class PipelinedBagWriter {
+ public:
+  explicit PipelinedBagWriter(dataset::BagWriter writer)
+      : writer_(std::move(writer)), thread_([this] { drain(); }) {}
+  ~PipelinedBagWriter() {
+    if (thread_.joinable()) stop_and_join();
+  }
+  PipelinedBagWriter(const PipelinedBagWriter&) = delete;
+  PipelinedBagWriter& operator=(const PipelinedBagWriter&) = delete;
+
+  void push(std::vector<common::SensorEvent> batch) {
+    std::unique_lock lock(mutex_);
+    changed_.wait(lock, [this] { return queue_.size() < kMaxBatches || error_; });
+    if (error_) std::rethrow_exception(error_);
+    queue_.push_back(std::move(batch));
+    changed_.notify_all();
+  }
+
+  /// Writes what is queued, closes the bag, and rethrows any writer error.
+  void finish() {
+    stop_and_join();
+    if (error_) std::rethrow_exception(error_);
+    writer_.close();
+  }
+
+ private:
+  static constexpr size_t kMaxBatches = 3;
+
+  void stop_and_join() {
+    {
+      std::lock_guard lock(mutex_);
+      done_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+  }
+
+  void drain() {
+    while (true) {
+      std::vector<common::SensorEvent> batch;
+      {
+        std::unique_lock lock(mutex_);
+        changed_.wait(lock, [this] { return !queue_.empty() || done_; });
+        if (queue_.empty()) return;
+        batch = std::move(queue_.front());
+        queue_.pop_front();
+        changed_.notify_all();
+      }
+      try {
+        for (const auto& event : batch)
+          std::visit([this](const auto& e) { writer_.write(e); }, event);
+      } catch (...) {
+        std::lock_guard lock(mutex_);
+        error_ = std::current_exception();
+        changed_.notify_all();
+        return;
+      }
+    }
+  }
+
+  dataset::BagWriter writer_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::deque<std::vector<common::SensorEvent>> queue_;
+  bool done_ = false;
+  std::exception_ptr error_;
+  std::thread thread_;  // last: starts once the members it uses exist
 };
 
 dataset::SimConfig make_sim_config(const SimOptions& o, const dataset::DatasetProfile& profile) {
@@ -150,27 +229,30 @@ void run_sim(const SimOptions& o) {
   const auto t_start = std::chrono::steady_clock::now();
   dataset::SimSource source(make_sim_config(o, profile));
   const std::filesystem::path bag_path = out / (o.sequence + ".bag");
-  std::optional<dataset::BagWriter> bag;
+  std::optional<PipelinedBagWriter> bag;
   if (o.write_bag) {
     dataset::BagWriterConfig bag_config;
     bag_config.compression = dataset::parse_bag_compression(o.compression);
-    bag.emplace(bag_path, profile, bag_config);
+    bag.emplace(dataset::BagWriter(bag_path, profile, bag_config));
   }
 
   SimStats stats;
   ProgressLine progress(o.duration_s);
+  std::vector<common::SensorEvent> batch;  // the events up to and including one sweep
   while (auto event = source.next()) {
     if (const auto* scan = std::get_if<common::LidarScan>(&*event)) {
       count_scan(*scan, stats);
-      if (bag) bag->write(*scan);
       progress.update(scan->end.sec_since(source.t0()));
     } else {
       ++stats.imu_samples;
-      if (bag) bag->write(std::get<common::ImuSample>(*event));
     }
+    const bool end_of_batch = std::holds_alternative<common::LidarScan>(*event);
+    if (bag) batch.push_back(std::move(*event));
+    if (bag && end_of_batch) bag->push(std::exchange(batch, {}));
   }
   if (bag) {
-    bag->close();
+    bag->push(std::move(batch));
+    bag->finish();
     stats.bag_bytes = std::filesystem::file_size(bag_path);
   }
   const common::Trajectory gt = source.ground_truth_at_scans();
