@@ -17,6 +17,7 @@
 #include "cli/commands.hpp"
 #include "common/error.hpp"
 #include "dataset/bag_writer.hpp"
+#include "dataset/metrics.hpp"
 #include "dataset/profile.hpp"
 #include "dataset/sim_source.hpp"
 #include "dataset/trajectory_io.hpp"
@@ -161,14 +162,15 @@ void count_scan(const common::LidarScan& scan, SimStats& stats) {
   for (const auto& p : scan.points) stats.returns += p.range_mm > 0 ? 1 : 0;
 }
 
-void measure_path(const dataset::SimSource& source, double duration_s, SimStats& stats) {
+// Path length as `qlio eval` measures it (along the written ground truth); top speed sampled
+// at 100 Hz from the exact velocity.
+void measure_motion(const dataset::SimSource& source, const common::Trajectory& gt,
+                    double duration_s, SimStats& stats) {
   constexpr double kStep_s = 0.01;
-  Eigen::Vector3d last = source.trajectory().state(0.0).p_world_m;
-  for (double t = kStep_s; t <= duration_s + 1e-9; t += kStep_s) {
-    const auto st = source.trajectory().state(t);
-    stats.path_length_m += (st.p_world_m - last).norm();
-    stats.max_speed_mps = std::max(stats.max_speed_mps, st.v_world_mps.norm());
-    last = st.p_world_m;
+  stats.path_length_m = dataset::path_length_m(gt);
+  for (double t = 0.0; t <= duration_s + 1e-9; t += kStep_s) {
+    stats.max_speed_mps =
+        std::max(stats.max_speed_mps, source.trajectory().state(t).v_world_mps.norm());
   }
 }
 
@@ -259,7 +261,7 @@ void run_sim(const SimOptions& o) {
   dataset::write_tum(out / "groundtruth.tum", gt);
   dataset::write_mcd_csv(out / "pose_inW.csv", gt);
   stats.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-  measure_path(source, o.duration_s, stats);
+  measure_motion(source, gt, o.duration_s, stats);
 
   nlohmann::json summary = to_json(o, source, stats, bag_path);
   std::ofstream(out / "sim_summary.json") << summary.dump(2) << "\n";
