@@ -1,5 +1,6 @@
 qlio_add_library(dataset)
 target_link_libraries(qlio_dataset
   PUBLIC qlio::common Eigen3::Eigen
-  PRIVATE RosBag::RosBag yaml-cpp fmt::fmt)
+  PUBLIC yaml-cpp fmt::fmt
+  PRIVATE RosBag::RosBag)
 target_compile_definitions(qlio_dataset PRIVATE QLIO_DEFAULT_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")

@@ -15,6 +15,7 @@
 
 #include "common/error.hpp"
 #include "common/geometry.hpp"
+#include "dataset/yaml_section.hpp"
 
 #ifndef QLIO_DEFAULT_CONFIG_DIR
 #error "QLIO_DEFAULT_CONFIG_DIR must be defined by the build (dataset/CMakeLists.txt)"
@@ -29,66 +30,17 @@ constexpr double kMaxScanPeriodS = 1.0;
 
 using common::InputError;
 
-/// Parsing context: the document name and the key path, for error messages.
-struct Context {
-  std::string source;
-
-  [[noreturn]] void fail(std::string_view key, std::string_view problem) const {
-    throw InputError(fmt::format("{}: dataset.{}: {}", source, key, problem));
-  }
+/// Parsing context: the document name, for error messages in the `dataset:` section.
+struct Context : YamlSection {
+  explicit Context(std::string source) : YamlSection(std::move(source), "dataset") {}
 };
-
-template <typename Enum, size_t N>
-Enum parse_enum(const Context& ctx, std::string_view key, const YAML::Node& node,
-                const std::array<std::pair<std::string_view, Enum>, N>& names) {
-  const std::string value = node.as<std::string>();
-  for (const auto& [name, e] : names) {
-    if (value == name) return e;
-  }
-  std::string valid;
-  for (const auto& [name, e] : names) valid += (valid.empty() ? "" : ", ") + std::string(name);
-  ctx.fail(key, fmt::format("unknown value '{}' (valid: {})", value, valid));
-}
-
-template <typename T>
-T scalar(const Context& ctx, std::string_view key, const YAML::Node& node) {
-  if (!node.IsScalar()) ctx.fail(key, "expected a scalar value");
-  try {
-    return node.as<T>();
-  } catch (const YAML::Exception&) {
-    ctx.fail(key, fmt::format("cannot read '{}' as a {}", node.Scalar(),
-                              std::is_same_v<T, double> ? "number" : "non-negative integer"));
-  }
-}
-
-std::vector<double> number_list(const Context& ctx, std::string_view key, const YAML::Node& node,
-                                size_t size) {
-  if (!node.IsSequence() || node.size() != size) {
-    ctx.fail(key, fmt::format("expected a list of {} numbers", size));
-  }
-  std::vector<double> values;
-  for (const auto& item : node) values.push_back(scalar<double>(ctx, key, item));
-  return values;
-}
-
-void reject_unknown_keys(const Context& ctx, std::string_view where, const YAML::Node& map,
-                         const std::set<std::string>& known) {
-  for (const auto& entry : map) {
-    const auto key = entry.first.as<std::string>();
-    if (known.count(key) != 0) continue;
-    std::string valid;
-    for (const auto& k : known) valid += (valid.empty() ? "" : ", ") + k;
-    ctx.fail(where.empty() ? key : fmt::format("{}.{}", where, key),
-             fmt::format("unknown key (valid keys: {})", valid));
-  }
-}
 
 Eigen::Matrix3d parse_rotation(const Context& ctx, const YAML::Node& node) {
   constexpr std::string_view kKey = "T_body_lidar.rotation";
   if (!node.IsSequence() || node.size() != 3) ctx.fail(kKey, "expected 3 rows of 3 numbers");
   Eigen::Matrix3d M;
   for (int r = 0; r < 3; ++r) {
-    const auto row = number_list(ctx, kKey, node[r], 3);
+    const auto row = ctx.number_list(kKey, node[r], 3);
     for (int c = 0; c < 3; ++c) M(r, c) = row[c];
   }
   const Eigen::Matrix3d R = common::nearest_rotation(M);
@@ -103,22 +55,22 @@ Eigen::Matrix3d parse_rotation(const Context& ctx, const YAML::Node& node) {
 
 Eigen::Isometry3d parse_extrinsic(const Context& ctx, const YAML::Node& node) {
   if (!node.IsMap()) ctx.fail("T_body_lidar", "expected a map with rotation and translation_m");
-  reject_unknown_keys(ctx, "T_body_lidar", node, {"rotation", "translation_m"});
+  ctx.reject_unknown_keys("T_body_lidar", node, {"rotation", "translation_m"});
   if (!node["rotation"] || !node["translation_m"]) {
     ctx.fail("T_body_lidar", "needs both rotation and translation_m");
   }
-  const auto t = number_list(ctx, "T_body_lidar.translation_m", node["translation_m"], 3);
+  const auto t = ctx.number_list("T_body_lidar.translation_m", node["translation_m"], 3);
   return common::make_pose(parse_rotation(ctx, node["rotation"]), {t[0], t[1], t[2]});
 }
 
 uint32_t positive_count(const Context& ctx, std::string_view key, const YAML::Node& node) {
-  const auto value = scalar<uint32_t>(ctx, key, node);
+  const auto value = ctx.scalar<uint32_t>(key, node);
   if (value == 0) ctx.fail(key, "must be positive");
   return value;
 }
 
 std::string non_empty(const Context& ctx, std::string_view key, const YAML::Node& node) {
-  auto value = scalar<std::string>(ctx, key, node);
+  auto value = ctx.scalar<std::string>(key, node);
   if (value.empty()) ctx.fail(key, "must not be empty");
   return value;
 }
@@ -149,10 +101,10 @@ void parse_strings(const Context& ctx, const YAML::Node& d, DatasetProfile& p) {
 }
 
 void parse_sensor(const Context& ctx, const YAML::Node& d, DatasetProfile& p) {
-  p.lidar = parse_enum(ctx, "lidar", d["lidar"], kLidarNames);
-  p.lidar_stamp = parse_enum(ctx, "lidar_stamp", d["lidar_stamp"], kStampNames);
+  p.lidar = ctx.parse_enum("lidar", d["lidar"], kLidarNames);
+  p.lidar_stamp = ctx.parse_enum("lidar_stamp", d["lidar_stamp"], kStampNames);
   if (d["scan_period_s"]) {
-    p.scan_period_s = scalar<double>(ctx, "scan_period_s", d["scan_period_s"]);
+    p.scan_period_s = ctx.scalar<double>("scan_period_s", d["scan_period_s"]);
     if (!(p.scan_period_s > 0.0 && p.scan_period_s <= kMaxScanPeriodS)) {
       ctx.fail("scan_period_s", fmt::format("must be in (0, {}] s", kMaxScanPeriodS));
     }
@@ -169,9 +121,8 @@ void parse_sensor(const Context& ctx, const YAML::Node& d, DatasetProfile& p) {
 }
 
 DatasetProfile parse_section(const Context& ctx, const YAML::Node& d, std::string_view name) {
-  if (!d.IsMap())
-    throw InputError(fmt::format("{}: dataset: expected a map of settings", ctx.source));
-  reject_unknown_keys(ctx, "", d, kDatasetKeys);
+  if (!d.IsMap()) ctx.fail_section("expected a map of settings");
+  ctx.reject_unknown_keys("", d, kDatasetKeys);
   for (const auto& key : kRequiredKeys) {
     if (!d[key]) ctx.fail(key, "missing (required)");
   }
@@ -180,32 +131,6 @@ DatasetProfile parse_section(const Context& ctx, const YAML::Node& d, std::strin
   parse_strings(ctx, d, p);
   parse_sensor(ctx, d, p);
   return p;
-}
-
-bool is_bare_name(std::string_view arg) {
-  const std::filesystem::path path{std::string(arg)};
-  return arg.find('/') == std::string_view::npos && path.extension() != ".yaml" &&
-         path.extension() != ".yml";
-}
-
-std::string available_profiles(const std::filesystem::path& dir) {
-  std::vector<std::string> names;
-  std::error_code ec;
-  for (const auto& entry : std::filesystem::directory_iterator(dir, ec)) {
-    if (entry.path().extension() == ".yaml") names.push_back(entry.path().stem().string());
-  }
-  std::sort(names.begin(), names.end());
-  std::string list;
-  for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
-  return list.empty() ? "none" : list;
-}
-
-std::string read_text_file(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(fmt::format("{}: cannot open the profile file", path.string()));
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
 }
 
 }  // namespace
@@ -225,12 +150,7 @@ std::filesystem::path dataset_config_dir() {
 DatasetProfile parse_dataset_profile(std::string_view yaml_text, std::string_view source,
                                      std::string_view default_name) {
   const Context ctx{std::string(source)};
-  YAML::Node root;
-  try {
-    root = YAML::Load(std::string(yaml_text));
-  } catch (const YAML::Exception& e) {
-    throw InputError(fmt::format("{}: invalid YAML: {}", source, e.what()));
-  }
+  const YAML::Node root = parse_yaml_document(yaml_text, source);
   if (!root.IsMap() || !root["dataset"]) {
     throw InputError(fmt::format("{}: no top-level 'dataset:' section", source));
   }
@@ -242,19 +162,61 @@ DatasetProfile parse_dataset_profile(std::string_view yaml_text, std::string_vie
 }
 
 DatasetProfile load_dataset_profile(std::string_view name_or_path) {
-  if (name_or_path.empty()) throw InputError("dataset profile: empty name");
+  const std::filesystem::path path = resolve_profile_path(name_or_path);
+  return parse_dataset_profile(read_profile_text(path), path.string(), path.stem().string());
+}
+
+YAML::Node parse_yaml_document(std::string_view yaml_text, std::string_view source) {
+  try {
+    return YAML::Load(std::string(yaml_text));
+  } catch (const YAML::Exception& e) {
+    throw InputError(fmt::format("{}: invalid YAML: {}", source, e.what()));
+  }
+}
+
+namespace {
+bool is_bare_name(std::string_view arg) {
+  const std::filesystem::path path{std::string(arg)};
+  return arg.find('/') == std::string_view::npos && path.extension() != ".yaml" &&
+         path.extension() != ".yml";
+}
+
+std::string available_profiles(const std::filesystem::path& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(dir, ec)) {
+    if (entry.path().extension() == ".yaml") names.push_back(entry.path().stem().string());
+  }
+  std::sort(names.begin(), names.end());
+  std::string list;
+  for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
+  return list.empty() ? "none" : list;
+}
+
+}  // namespace
+
+std::string read_profile_text(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(fmt::format("{}: cannot open the profile file", path.string()));
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+std::filesystem::path resolve_profile_path(std::string_view name_or_path) {
+  if (name_or_path.empty()) throw InputError("profile: empty name");
   std::filesystem::path path{std::string(name_or_path)};
   if (is_bare_name(name_or_path)) {
     const auto dir = dataset_config_dir();
     path = dir / (std::string(name_or_path) + ".yaml");
     if (!std::filesystem::is_regular_file(path)) {
-      throw InputError(fmt::format("dataset profile '{}': no {} (profiles in {}: {})", name_or_path,
+      throw InputError(fmt::format("profile '{}': no {} (profiles in {}: {})", name_or_path,
                                    path.string(), dir.string(), available_profiles(dir)));
     }
   } else if (!std::filesystem::is_regular_file(path)) {
     throw InputError(fmt::format("{}: profile file not found", path.string()));
   }
-  return parse_dataset_profile(read_text_file(path), path.string(), path.stem().string());
+  return path;
 }
 
 }  // namespace qlio::dataset
