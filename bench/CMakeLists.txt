@@ -2,3 +2,7 @@
 add_executable(bench_sim sim_bench.cpp)
 qlio_set_target_options(bench_sim)
 target_link_libraries(bench_sim PRIVATE qlio::dataset benchmark::benchmark)
+
+add_executable(bench_coprocessor coprocessor_bench.cpp)
+qlio_set_target_options(bench_coprocessor)
+target_link_libraries(bench_coprocessor PRIVATE qlio::coprocessor qlio::dataset benchmark::benchmark)

@@ -1,0 +1,132 @@
+#include "coprocessor/plane_association.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+
+#include "common/geometry.hpp"
+
+namespace qlio::coprocessor {
+namespace {
+
+/// Normal equations whose smallest pivot is below this fraction of the largest are treated as
+/// singular (collinear points, a plane through the origin). A 0.3 m patch 100 m away is ~1e-6.
+constexpr double kMinRelativePivot = 1e-12;
+/// FAST-LIO2's gate 1 - 0.9 |r| / sqrt(|p|) > 0.9 is |p| > (0.9 / 0.1)^2 r^2.
+constexpr double kResidualGateFactor = 81.0;
+
+}  // namespace
+
+std::optional<Plane> fit_plane(const Neighbors& neighbors, double max_point_distance_m) {
+  if (neighbors.count < 3) return std::nullopt;
+  // Least squares A n = -1 through the normal equations (A^T A) n = -A^T 1.
+  Eigen::Matrix3d AtA = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d Atb = Eigen::Vector3d::Zero();
+  for (int i = 0; i < neighbors.count; ++i) {
+    const Eigen::Vector3d q = neighbors.points[static_cast<size_t>(i)].cast<double>();
+    AtA.noalias() += q * q.transpose();
+    Atb -= q;
+  }
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(AtA);
+  if (ldlt.info() != Eigen::Success) return std::nullopt;
+  const Eigen::Vector3d pivots = ldlt.vectorD();
+  if (!(pivots.minCoeff() > kMinRelativePivot * pivots.maxCoeff())) return std::nullopt;
+  const Eigen::Vector3d n = ldlt.solve(Atb);
+  const double norm = n.norm();
+  if (!std::isfinite(norm) || !(norm > 0.0)) return std::nullopt;
+  Plane plane;
+  plane.normal = n / norm;
+  plane.offset_m = 1.0 / norm;
+  for (int i = 0; i < neighbors.count; ++i) {
+    const Eigen::Vector3d q = neighbors.points[static_cast<size_t>(i)].cast<double>();
+    if (!(std::abs(plane.normal.dot(q) + plane.offset_m) <= max_point_distance_m)) {
+      return std::nullopt;
+    }
+  }
+  return plane;
+}
+
+bool accept_residual(double residual_m, double range_m) {
+  return range_m > kResidualGateFactor * residual_m * residual_m;
+}
+
+PlaneAssociator::PlaneAssociator(const AssociationConfig& config) : config_(config) {}
+
+void PlaneAssociator::reset(const std::vector<Eigen::Vector3f>& p_lidar) {
+  p_lidar_ = p_lidar;
+  const size_t n = p_lidar_.size();
+  neighbors_.assign(n, Neighbors{});
+  has_neighbors_.assign(n, 0);
+  planes_.assign(n, Plane{});
+  has_plane_.assign(n, 0);
+  residuals_m_.assign(n, 0.0);
+  accepted_.assign(n, 0);
+}
+
+std::vector<PlaneMatch> PlaneAssociator::associate(const LocalMap& map,
+                                                   const Eigen::Isometry3d& T_world_lidar,
+                                                   bool search) {
+  const int k = std::clamp(config_.num_neighbors, 1, Neighbors::kMaxNeighbors);
+  const Eigen::Matrix3d R = T_world_lidar.linear();
+  const Eigen::Vector3d t = T_world_lidar.translation();
+  const auto n = static_cast<int64_t>(p_lidar_.size());
+  const int threads = std::max(config_.threads, 1);
+  // Only the search is worth threads: without it the loop is a transform and a dot product per
+  // point, cheaper than waking a team. Every iteration writes only slot i, so the result does
+  // not depend on the schedule.
+  const bool parallel = threads > 1 && search;
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 256) if (parallel)
+  for (int64_t i = 0; i < n; ++i) {
+    const auto s = static_cast<size_t>(i);
+    const Eigen::Vector3d p_lidar = p_lidar_[s].cast<double>();
+    const Eigen::Vector3d p_world = R * p_lidar + t;
+    if (search) {
+      Neighbors& nb = neighbors_[s];
+      nb = map.knn(p_world.cast<float>(), k);
+      has_neighbors_[s] =
+          nb.count == k && nb.dist2_m2[static_cast<size_t>(k - 1)] <= config_.max_neighbor_dist2_m2;
+      has_plane_[s] = 0;
+      if (has_neighbors_[s]) {
+        if (const std::optional<Plane> plane = fit_plane(nb, config_.plane_threshold_m)) {
+          planes_[s] = *plane;
+          has_plane_[s] = 1;
+        }
+      }
+    }
+    accepted_[s] = 0;
+    if (!has_plane_[s]) continue;
+    const double r = planes_[s].normal.dot(p_world) + planes_[s].offset_m;
+    residuals_m_[s] = r;
+    accepted_[s] = accept_residual(r, p_lidar.norm());
+  }
+
+  std::vector<PlaneMatch> matches;
+  matches.reserve(static_cast<size_t>(std::count(accepted_.begin(), accepted_.end(), 1)));
+  for (size_t s = 0; s < p_lidar_.size(); ++s) {
+    if (!accepted_[s]) continue;
+    PlaneMatch m;
+    m.index = static_cast<uint32_t>(s);
+    m.p_lidar = p_lidar_[s].cast<double>();
+    m.normal_world = planes_[s].normal;
+    m.offset_m = planes_[s].offset_m;
+    m.residual_m = residuals_m_[s];
+    matches.push_back(m);
+  }
+  return matches;
+}
+
+MeasurementRow measurement_row(const PlaneMatch& match, const Eigen::Isometry3d& T_world_body,
+                               const Eigen::Isometry3d& T_body_lidar) {
+  const Eigen::Vector3d p_body = T_body_lidar * match.p_lidar;
+  const Eigen::Matrix3d R = T_world_body.linear();
+  const Eigen::Vector3d& u = match.normal_world;
+  MeasurementRow row;
+  // r = u . (R p_B + p) + d; with R -> R Exp(dtheta): dr = -u^T R [p_B]x dtheta
+  //   = (hat(p_B) R^T u)^T dtheta, since hat(p_B)^T = -hat(p_B).
+  row.H.head<3>() = u.transpose();
+  row.H.tail<3>() = (common::hat(p_body) * R.transpose() * u).transpose();
+  row.residual_m = u.dot(R * p_body + T_world_body.translation()) + match.offset_m;
+  return row;
+}
+
+}  // namespace qlio::coprocessor

@@ -1,0 +1,334 @@
+#include "coprocessor/plane_association.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "common/geometry.hpp"
+
+namespace qlio::coprocessor {
+namespace {
+
+/// Two unit vectors spanning the plane orthogonal to u.
+std::pair<Eigen::Vector3d, Eigen::Vector3d> plane_basis(const Eigen::Vector3d& u) {
+  const Eigen::Vector3d a =
+      (std::abs(u.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY())
+          .cross(u)
+          .normalized();
+  return {a, u.cross(a)};
+}
+
+/// `n` points of the plane u . p + d = 0 around its point nearest to `near`, spread `spread_m`.
+Neighbors points_on_plane(const Eigen::Vector3d& u, double d, const Eigen::Vector3d& near,
+                          double spread_m, double noise_m, std::mt19937& rng, int n = 5) {
+  const auto [a, b] = plane_basis(u);
+  const Eigen::Vector3d foot = near - (u.dot(near) + d) * u;
+  std::uniform_real_distribution<double> in_plane(-spread_m, spread_m);
+  std::normal_distribution<double> noise(0.0, noise_m);
+  Neighbors nb;
+  nb.count = n;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d p =
+        foot + in_plane(rng) * a + in_plane(rng) * b + (noise_m > 0.0 ? noise(rng) : 0.0) * u;
+    nb.points[static_cast<size_t>(i)] = p.cast<float>();
+  }
+  return nb;
+}
+
+Eigen::Vector3d random_unit(std::mt19937& rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  return Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+}
+
+TEST(FitPlane, RecoversKnownPlanesWithPositiveOffset) {
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> offset(0.5, 30.0), coord(-50.0, 50.0);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Eigen::Vector3d u = random_unit(rng);
+    const double d = offset(rng);
+    const Eigen::Vector3d near(coord(rng), coord(rng), coord(rng));
+    const Neighbors nb = points_on_plane(u, d, near, 0.3, 0.0, rng);
+    const std::optional<Plane> plane = fit_plane(nb);
+    ASSERT_TRUE(plane) << trial;
+    EXPECT_NEAR(plane->normal.norm(), 1.0, 1e-12);
+    // d > 0 fixes the orientation: the true (u, d) with d > 0. The points are floats (~4e-6 m
+    // at 50 m), so the normal is good to ~1e-4 and d to that times the patch's distance.
+    const Eigen::Vector3d foot = near - (u.dot(near) + d) * u;
+    EXPECT_LT((plane->normal - u).norm(), 2e-4) << trial;
+    EXPECT_NEAR(plane->offset_m, d, 2e-5 + 2e-4 * foot.norm()) << trial;
+    EXPECT_NEAR(plane->normal.dot(foot) + plane->offset_m, 0.0, 2e-5) << "through the patch";
+  }
+}
+
+TEST(FitPlane, ToleratesCentimetreNoise) {
+  std::mt19937 rng(2);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  for (int trial = 0; trial < 100; ++trial) {
+    // A 1 m square and its centre, 1 cm noise along the normal, about 10 m away.
+    const Eigen::Vector3d u = random_unit(rng);
+    const auto [a, b] = plane_basis(u);
+    const double d = 8.0;
+    const Eigen::Vector3d centre = -d * u + 6.0 * a;
+    Neighbors nb;
+    nb.count = 5;
+    const double pattern[5][2] = {{-0.5, -0.5}, {0.5, -0.5}, {0.5, 0.5}, {-0.5, 0.5}, {0.0, 0.0}};
+    for (int i = 0; i < 5; ++i) {
+      nb.points[static_cast<size_t>(i)] =
+          (centre + pattern[i][0] * a + pattern[i][1] * b + noise(rng) * u).cast<float>();
+    }
+    const std::optional<Plane> plane = fit_plane(nb, 0.1);
+    ASSERT_TRUE(plane) << "1 cm noise is far below the 0.1 m threshold";
+    EXPECT_LT((plane->normal - u).norm(), 0.06) << trial;
+    EXPECT_NEAR(plane->normal.dot(centre) + plane->offset_m, 0.0, 0.03) << trial;
+    for (int i = 0; i < nb.count; ++i) {
+      const Eigen::Vector3d q = nb.points[static_cast<size_t>(i)].cast<double>();
+      EXPECT_LE(std::abs(plane->normal.dot(q) + plane->offset_m), 0.05);
+    }
+  }
+}
+
+TEST(FitPlane, RejectsPointOffThePlane) {
+  std::mt19937 rng(3);
+  for (int trial = 0; trial < 50; ++trial) {
+    // A 1 m square with its centre, on a random plane 5 m from the origin.
+    const Eigen::Vector3d u = random_unit(rng);
+    const auto [a, b] = plane_basis(u);
+    const Eigen::Vector3d centre = -5.0 * u + 2.0 * a;
+    Neighbors nb;
+    nb.count = 5;
+    const double corners[4][2] = {{-0.5, -0.5}, {0.5, -0.5}, {0.5, 0.5}, {-0.5, 0.5}};
+    for (int i = 0; i < 4; ++i) {
+      nb.points[static_cast<size_t>(i)] =
+          (centre + corners[i][0] * a + corners[i][1] * b).cast<float>();
+    }
+    nb.points[4] = centre.cast<float>();
+    ASSERT_TRUE(fit_plane(nb, 0.1));
+    // The centre 0.2 m off: the least-squares plane moves towards it by about a fifth, leaving it
+    // ~0.16 m off, beyond the 0.1 m threshold.
+    nb.points[4] += (0.2 * (trial % 2 == 0 ? u : -u)).cast<float>();
+    EXPECT_FALSE(fit_plane(nb, 0.1)) << trial;
+    EXPECT_TRUE(fit_plane(nb, 0.2)) << "a loose threshold accepts it";
+  }
+}
+
+TEST(FitPlane, DegenerateInputsGiveNullopt) {
+  Neighbors nb;
+  nb.count = 2;
+  nb.points[0] = {1.f, 2.f, 3.f};
+  nb.points[1] = {2.f, 2.f, 3.f};
+  EXPECT_FALSE(fit_plane(nb)) << "two points";
+  // Collinear points.
+  nb.count = 5;
+  for (int i = 0; i < 5; ++i) nb.points[static_cast<size_t>(i)] = {1.f + 0.1f * i, 2.f, 3.f};
+  EXPECT_FALSE(fit_plane(nb)) << "collinear";
+  // A plane through the origin (x = 0) cannot be written as n . p = -1.
+  for (int i = 0; i < 5; ++i) {
+    nb.points[static_cast<size_t>(i)] = {0.f, 0.1f * static_cast<float>(i), 0.2f * (i % 2)};
+  }
+  EXPECT_FALSE(fit_plane(nb)) << "through the origin";
+  // All five identical.
+  for (int i = 0; i < 5; ++i) nb.points[static_cast<size_t>(i)] = {3.f, 3.f, 3.f};
+  EXPECT_FALSE(fit_plane(nb)) << "one point";
+}
+
+TEST(FitPlane, ResidualIsTheSignedDistanceAlongTheNormal) {
+  std::mt19937 rng(4);
+  for (int trial = 0; trial < 50; ++trial) {
+    const Eigen::Vector3d u = random_unit(rng);
+    const double d = 3.0;
+    const Neighbors nb = points_on_plane(u, d, Eigen::Vector3d::Zero(), 0.5, 0.0, rng);
+    const std::optional<Plane> plane = fit_plane(nb);
+    ASSERT_TRUE(plane);
+    const Eigen::Vector3d on_plane = nb.points[0].cast<double>();
+    for (double s : {-0.3, -0.05, 0.0, 0.07, 0.5}) {
+      const Eigen::Vector3d p = on_plane + s * plane->normal;
+      EXPECT_NEAR(plane->normal.dot(p) + plane->offset_m, s, 1e-5);
+    }
+    // The origin is on the positive side, at distance d.
+    EXPECT_NEAR(plane->offset_m, d, 1e-5);
+  }
+}
+
+TEST(AcceptResidual, BoundaryIsRangeEqualTo81ResidualSquared) {
+  for (double r : {0.01, 0.05, 0.1, 0.3, -0.2}) {
+    const double boundary_m = 81.0 * r * r;
+    EXPECT_FALSE(accept_residual(r, boundary_m)) << r;
+    EXPECT_TRUE(accept_residual(r, boundary_m * (1.0 + 1e-9))) << r;
+    EXPECT_FALSE(accept_residual(r, boundary_m * (1.0 - 1e-9))) << r;
+    // FAST-LIO2's form agrees away from the boundary.
+    for (double range_m : {0.5 * boundary_m, 2.0 * boundary_m, 100.0}) {
+      EXPECT_EQ(accept_residual(r, range_m), 1.0 - 0.9 * std::abs(r) / std::sqrt(range_m) > 0.9);
+    }
+  }
+  EXPECT_TRUE(accept_residual(0.0, 1.0));
+  EXPECT_FALSE(accept_residual(0.0, 0.0));
+  EXPECT_FALSE(accept_residual(NAN, 10.0));
+}
+
+TEST(MeasurementRow, MatchesCentralFiniteDifferences) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> coord(-20.0, 20.0), angle(-3.0, 3.0);
+  for (int trial = 0; trial < 50; ++trial) {
+    PlaneMatch match;
+    match.p_lidar = {coord(rng), coord(rng), coord(rng)};
+    match.normal_world = random_unit(rng);
+    match.offset_m = coord(rng);
+    const Eigen::Isometry3d T_world_body =
+        common::make_pose(common::so3_exp(Eigen::Vector3d(angle(rng), angle(rng), angle(rng))),
+                          Eigen::Vector3d(coord(rng), coord(rng), coord(rng)));
+    const Eigen::Isometry3d T_body_lidar =
+        common::make_pose(common::so3_exp(0.3 * random_unit(rng)), 0.2 * random_unit(rng));
+    const MeasurementRow row = measurement_row(match, T_world_body, T_body_lidar);
+
+    const auto residual = [&](const Eigen::Matrix<double, 6, 1>& delta) {
+      Eigen::Isometry3d T = T_world_body;
+      T.translation() += delta.head<3>();
+      T.linear() = T_world_body.linear() * common::so3_exp(delta.tail<3>());
+      const Eigen::Vector3d p_world = T * (T_body_lidar * match.p_lidar);
+      return match.normal_world.dot(p_world) + match.offset_m;
+    };
+    EXPECT_NEAR(row.residual_m, residual(Eigen::Matrix<double, 6, 1>::Zero()), 1e-9);
+    const double h = 1e-6;
+    for (int j = 0; j < 6; ++j) {
+      Eigen::Matrix<double, 6, 1> delta = Eigen::Matrix<double, 6, 1>::Zero();
+      delta[j] = h;
+      const double numeric = (residual(delta) - residual(-delta)) / (2.0 * h);
+      EXPECT_NEAR(row.H[j], numeric, 1e-6 * std::max(1.0, std::abs(numeric))) << trial << " " << j;
+    }
+  }
+}
+
+// A closed room 12 x 8 x 4 m whose walls do not pass through the world origin, as a dense map.
+constexpr double kRoomX0 = -4.0, kRoomX1 = 8.0, kRoomY0 = -3.0, kRoomY1 = 5.0, kRoomZ0 = -1.5,
+                 kRoomZ1 = 2.5;
+
+/// Points on a jittered grid of `spacing_m` on the six walls, `margin_m` away from their edges.
+std::vector<Eigen::Vector3f> room_points(double spacing_m, double jitter_m, double margin_m,
+                                         uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> j(-jitter_m, jitter_m);
+  std::vector<Eigen::Vector3f> points;
+  const double x0 = kRoomX0 + margin_m, x1 = kRoomX1 - margin_m, y0 = kRoomY0 + margin_m,
+               y1 = kRoomY1 - margin_m, z0 = kRoomZ0 + margin_m, z1 = kRoomZ1 - margin_m;
+  // For each wall: the fixed axis, its value, and the two free axes' ranges.
+  struct Wall {
+    int axis;
+    double value, a0, a1, b0, b1;
+  };
+  const Wall walls[6] = {{0, kRoomX0, y0, y1, z0, z1}, {0, kRoomX1, y0, y1, z0, z1},
+                         {1, kRoomY0, x0, x1, z0, z1}, {1, kRoomY1, x0, x1, z0, z1},
+                         {2, kRoomZ0, x0, x1, y0, y1}, {2, kRoomZ1, x0, x1, y0, y1}};
+  for (const Wall& w : walls) {
+    const int na = static_cast<int>(std::floor((w.a1 - w.a0) / spacing_m + 1e-9));
+    const int nb = static_cast<int>(std::floor((w.b1 - w.b0) / spacing_m + 1e-9));
+    for (int ia = 0; ia <= na; ++ia) {
+      for (int ib = 0; ib <= nb; ++ib) {
+        const double a = std::clamp(w.a0 + ia * spacing_m + j(rng), w.a0, w.a1);
+        const double b = std::clamp(w.b0 + ib * spacing_m + j(rng), w.b0, w.b1);
+        Eigen::Vector3d p;
+        p[w.axis] = w.value;
+        p[(w.axis + 1) % 3] = w.axis == 1 ? b : a;
+        p[(w.axis + 2) % 3] = w.axis == 1 ? a : b;
+        points.push_back(p.cast<float>());
+      }
+    }
+  }
+  return points;
+}
+
+class PlaneAssociatorRoom : public ::testing::Test {
+ protected:
+  PlaneAssociatorRoom() {
+    map_.add_points(room_points(0.1, 0.0, 0.0, 1));
+    T_world_lidar_ = common::make_pose(common::so3_exp(Eigen::Vector3d(0.1, -0.05, 0.7)),
+                                       Eigen::Vector3d(1.0, 0.5, 0.3));
+    // The scan: other points of the same walls (a jittered grid) away from the room's edges, so
+    // that all neighbours of a point lie on its own wall; seen from T_world_lidar_.
+    for (const Eigen::Vector3f& p_world : room_points(0.3, 0.1, 0.4, 2)) {
+      p_lidar_.push_back((T_world_lidar_.inverse() * p_world.cast<double>()).cast<float>());
+    }
+  }
+  LocalMap map_;
+  Eigen::Isometry3d T_world_lidar_;
+  std::vector<Eigen::Vector3f> p_lidar_;
+};
+
+TEST_F(PlaneAssociatorRoom, AtTheTruePoseResidualsVanishAndMostPointsMatch) {
+  PlaneAssociator assoc;
+  assoc.reset(p_lidar_);
+  const std::vector<PlaneMatch> matches = assoc.associate(map_, T_world_lidar_, true);
+  EXPECT_GT(matches.size(), p_lidar_.size() * 8 / 10) << p_lidar_.size();
+  uint32_t last = 0;
+  for (const PlaneMatch& m : matches) {
+    EXPECT_LT(std::abs(m.residual_m), 1e-4);
+    EXPECT_NEAR(m.normal_world.norm(), 1.0, 1e-9);
+    // Room walls are axis aligned: the normal is one of the axes.
+    EXPECT_GT(m.normal_world.cwiseAbs().maxCoeff(), 1.0 - 1e-6);
+    EXPECT_EQ(m.p_lidar, p_lidar_[m.index].cast<double>());
+    EXPECT_TRUE(m.index == matches.front().index || m.index > last) << "ordered by index";
+    last = m.index;
+  }
+  ASSERT_EQ(assoc.neighbors().size(), p_lidar_.size());
+  EXPECT_EQ(assoc.neighbors()[matches.front().index].count, 5);
+}
+
+TEST_F(PlaneAssociatorRoom, ResidualsAtAShiftedPoseAreTheShiftAlongTheNormal) {
+  PlaneAssociator assoc;
+  assoc.reset(p_lidar_);
+  ASSERT_FALSE(assoc.associate(map_, T_world_lidar_, true).empty());
+  // Without a new search the planes stay; the residual of a point shifted by dp is u . dp.
+  const Eigen::Vector3d dp(0.03, -0.02, 0.01);
+  Eigen::Isometry3d shifted = T_world_lidar_;
+  shifted.translation() += dp;
+  const std::vector<PlaneMatch> matches = assoc.associate(map_, shifted, false);
+  EXPECT_GT(matches.size(), p_lidar_.size() * 7 / 10);
+  for (const PlaneMatch& m : matches) EXPECT_NEAR(m.residual_m, m.normal_world.dot(dp), 1e-4);
+  // A shift of 0.5 m leaves a residual that the range gate rejects for most points.
+  shifted.translation() = T_world_lidar_.translation() + Eigen::Vector3d(0.5, 0.5, 0.5);
+  EXPECT_LT(assoc.associate(map_, shifted, false).size(), matches.size() / 2);
+}
+
+TEST_F(PlaneAssociatorRoom, FailedNeighbourTestStaysRejectedUntilTheNextSearch) {
+  AssociationConfig config;
+  config.max_neighbor_dist2_m2 = 0.5;
+  PlaneAssociator assoc(config);
+  assoc.reset(p_lidar_);
+  // Far off pose: points land away from the walls and fail the neighbour test.
+  Eigen::Isometry3d off = T_world_lidar_;
+  off.translation() += Eigen::Vector3d(0.0, 0.0, 30.0);
+  EXPECT_TRUE(assoc.associate(map_, off, true).empty());
+  EXPECT_TRUE(assoc.associate(map_, T_world_lidar_, false).empty()) << "no search: still rejected";
+  EXPECT_GT(assoc.associate(map_, T_world_lidar_, true).size(), p_lidar_.size() * 8 / 10);
+  // No search before the first one: nothing is associated.
+  PlaneAssociator fresh(config);
+  fresh.reset(p_lidar_);
+  EXPECT_TRUE(fresh.associate(map_, T_world_lidar_, false).empty());
+}
+
+TEST_F(PlaneAssociatorRoom, TwoThreadsGiveIdenticalMatches) {
+  AssociationConfig one_thread, two_threads;
+  two_threads.threads = 2;
+  PlaneAssociator a(one_thread), b(two_threads);
+  a.reset(p_lidar_);
+  b.reset(p_lidar_);
+  Eigen::Isometry3d pose = T_world_lidar_;
+  pose.translation() += Eigen::Vector3d(0.05, 0.02, -0.03);
+  for (bool search : {true, false, true}) {
+    const std::vector<PlaneMatch> ma = a.associate(map_, pose, search);
+    const std::vector<PlaneMatch> mb = b.associate(map_, pose, search);
+    ASSERT_EQ(ma.size(), mb.size());
+    ASSERT_FALSE(ma.empty());
+    for (size_t i = 0; i < ma.size(); ++i) {
+      EXPECT_EQ(ma[i].index, mb[i].index);
+      EXPECT_EQ(ma[i].residual_m, mb[i].residual_m);
+      EXPECT_EQ(ma[i].normal_world, mb[i].normal_world);
+      EXPECT_EQ(ma[i].offset_m, mb[i].offset_m);
+    }
+    pose.translation() += Eigen::Vector3d(-0.02, 0.0, 0.01);
+  }
+}
+
+}  // namespace
+}  // namespace qlio::coprocessor
