@@ -23,9 +23,13 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(RosBag REQUIRED)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 
 add_subdirectory(common)
 add_subdirectory(dataset)
+add_subdirectory(coprocessor)
+add_subdirectory(host)
+add_subdirectory(pipeline)
 add_subdirectory(cli)
 
 if(QLIO_BUILD_TESTS)

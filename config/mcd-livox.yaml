@@ -15,3 +15,28 @@ dataset:
       - [-0.00017111, -0.99999471, 0.00324946]
       - [-0.01684302, -0.00324612, -0.99985288]
     translation_m: [-0.010515, -0.008990, 0.037356]
+
+# Estimator and front end (FAST-LIO semantics; the paper's values, datasets.md).
+imu:
+  acc_cov: 6.0e-2
+  gyr_cov: 5.0e-3
+  b_acc_cov: 8.0e-5
+  b_gyr_cov: 3.0e-6
+  init_samples: 20
+preprocess:
+  blind_m: 0.5
+  det_range_m: 100.0
+  point_filter_num: 1
+mapping:
+  scan_voxel_m: 0.2
+  map_voxel_m: 0.2
+  ivox_resolution_m: 0.5
+  ivox_capacity_voxels: 1000000
+  ivox_neighborhood: nearby7
+  knn_max_dist2_m2: 5.0
+  plane_threshold_m: 0.1
+  laser_point_cov_m2: 0.001
+  threads: 1
+estimator:
+  max_iteration: 3
+  convergence_eps: 0.001

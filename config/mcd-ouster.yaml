@@ -17,3 +17,28 @@ dataset:
       - [0.00358714, -0.99994303, 0.01005352]
       - [-0.01085439, -0.01009192, -0.99989016]
     translation_m: [-0.060649, -0.012838, -0.020493]
+
+# Estimator and front end (FAST-LIO semantics; the paper's values, datasets.md).
+imu:
+  acc_cov: 6.0e-2          # accelerometer noise, per-sample variance [(m/s^2)^2]
+  gyr_cov: 5.0e-3          # gyroscope noise [(rad/s)^2]
+  b_acc_cov: 8.0e-5        # accelerometer bias random walk
+  b_gyr_cov: 3.0e-6        # gyroscope bias random walk
+  init_samples: 20         # static samples averaged by the initializer
+preprocess:
+  blind_m: 0.5
+  det_range_m: 150.0
+  point_filter_num: 4      # keep every 4th return
+mapping:
+  scan_voxel_m: 0.4        # scan downsampling leaf
+  map_voxel_m: 0.4         # map insertion box
+  ivox_resolution_m: 0.5   # hash grid cell
+  ivox_capacity_voxels: 1000000
+  ivox_neighborhood: nearby7
+  knn_max_dist2_m2: 5.0
+  plane_threshold_m: 0.1
+  laser_point_cov_m2: 0.001
+  threads: 1
+estimator:
+  max_iteration: 3
+  convergence_eps: 0.001

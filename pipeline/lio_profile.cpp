@@ -1,0 +1,140 @@
+#include "pipeline/lio_profile.hpp"
+
+#include <limits>
+
+#include "dataset/yaml_section.hpp"
+
+namespace qlio::pipeline {
+namespace {
+
+using dataset::YamlSection;
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+/// Calls read(key, node) for each present key of an optional section, rejecting unknown keys.
+template <typename Reader>
+void read_section(const YAML::Node& root, std::string_view source, const std::string& name,
+                  const std::set<std::string>& keys, Reader read) {
+  const YAML::Node node = root[name];
+  if (!node) return;
+  const YamlSection section(std::string(source), name);
+  if (!node.IsMap()) section.fail_section("expected a map of settings");
+  section.reject_unknown_keys("", node, keys);
+  for (const auto& key : keys) {
+    if (node[key]) read(section, key, node[key]);
+  }
+}
+
+int positive_int(const YamlSection& s, std::string_view key, const YAML::Node& node, int max) {
+  const auto value = s.scalar<int>(key, node);
+  if (value < 1 || value > max) s.fail(key, fmt::format("must be in [1, {}]", max));
+  return value;
+}
+
+void read_imu(const YAML::Node& root, std::string_view source, CentralConfig& c) {
+  auto& noise = c.estimator.noise;
+  auto& init = c.estimator.init;
+  read_section(root, source, "imu",
+               {"acc_cov", "gyr_cov", "b_acc_cov", "b_gyr_cov", "init_samples", "gravity_mps2"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 if (key == "acc_cov") noise.acc_cov = s.number_in(key, n, 0.0, kInf);
+                 if (key == "gyr_cov") noise.gyr_cov = s.number_in(key, n, 0.0, kInf);
+                 if (key == "b_acc_cov") noise.b_acc_cov = s.number_in(key, n, 0.0, kInf);
+                 if (key == "b_gyr_cov") noise.b_gyr_cov = s.number_in(key, n, 0.0, kInf);
+                 if (key == "init_samples") init.min_samples = positive_int(s, key, n, 100000);
+                 if (key == "gravity_mps2") init.gravity_norm_mps2 = s.number_in(key, n, 1.0, 20.0);
+               });
+}
+
+void read_preprocess(const YAML::Node& root, std::string_view source, CentralConfig& c) {
+  auto& pre = c.preprocess;
+  read_section(root, source, "preprocess", {"blind_m", "det_range_m", "point_filter_num"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 if (key == "blind_m") pre.blind_m = s.number_in(key, n, 0.0, 1e3);
+                 if (key == "det_range_m") pre.max_range_m = s.number_in(key, n, 0.1, 1e4);
+                 if (key == "point_filter_num")
+                   pre.point_filter_num = positive_int(s, key, n, 1000);
+               });
+  if (pre.max_range_m <= pre.blind_m) {
+    YamlSection(std::string(source), "preprocess").fail("det_range_m", "must exceed blind_m");
+  }
+}
+
+constexpr std::array<std::pair<std::string_view, coprocessor::MapNeighborhood>, 3> kNeighborhoods{{
+    {"nearby7", coprocessor::MapNeighborhood::kNearby7},
+    {"nearby19", coprocessor::MapNeighborhood::kNearby19},
+    {"nearby27", coprocessor::MapNeighborhood::kNearby27},
+}};
+
+void read_mapping(const YAML::Node& root, std::string_view source, CentralConfig& c) {
+  read_section(root, source, "mapping",
+               {"scan_voxel_m", "map_voxel_m", "ivox_resolution_m", "ivox_capacity_voxels",
+                "ivox_neighborhood", "knn_max_dist2_m2", "plane_threshold_m", "laser_point_cov_m2",
+                "threads"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 if (key == "scan_voxel_m") c.scan_voxel_m = s.number_in(key, n, 0.01, 10.0);
+                 if (key == "map_voxel_m") c.map.insert_leaf_m = s.number_in(key, n, 0.01, 10.0);
+                 if (key == "ivox_resolution_m") {
+                   c.map.resolution_m = s.number_in(key, n, 0.05, 20.0);
+                 }
+                 if (key == "ivox_capacity_voxels") {
+                   c.map.capacity_voxels = positive_int(s, key, n, 100'000'000);
+                 }
+                 if (key == "ivox_neighborhood") {
+                   c.map.neighborhood = s.parse_enum(key, n, kNeighborhoods);
+                 }
+                 if (key == "knn_max_dist2_m2") {
+                   c.association.max_neighbor_dist2_m2 = s.number_in(key, n, 0.0, 1e4);
+                 }
+                 if (key == "plane_threshold_m") {
+                   c.association.plane_threshold_m = s.number_in(key, n, 0.0, 10.0);
+                 }
+                 if (key == "laser_point_cov_m2") {
+                   c.laser_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);
+                 }
+                 if (key == "threads") c.association.threads = positive_int(s, key, n, 256);
+               });
+}
+
+void read_estimator(const YAML::Node& root, std::string_view source, CentralConfig& c) {
+  auto& est = c.estimator;
+  read_section(root, source, "estimator", {"max_iteration", "convergence_eps", "history_window_s"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 if (key == "max_iteration") {
+                   est.update.max_iterations = positive_int(s, key, n, 100);
+                 }
+                 if (key == "convergence_eps") {
+                   est.update.convergence_eps = s.number_in(key, n, 0.0, 1.0);
+                 }
+                 if (key == "history_window_s") {
+                   est.history_window_s = s.number_in(key, n, 0.1, 3600.0);
+                 }
+               });
+}
+
+}  // namespace
+
+LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source,
+                             std::string_view default_name) {
+  LioProfile profile;
+  profile.dataset = dataset::parse_dataset_profile(yaml_text, source, default_name);
+  const YAML::Node root = dataset::parse_yaml_document(yaml_text, source);
+  CentralConfig& c = profile.central;
+  c.T_body_lidar = profile.dataset.T_body_lidar;
+  try {
+    read_imu(root, source, c);
+    read_preprocess(root, source, c);
+    read_mapping(root, source, c);
+    read_estimator(root, source, c);
+  } catch (const YAML::Exception& e) {
+    throw common::InputError(fmt::format("{}: {}", source, e.what()));
+  }
+  return profile;
+}
+
+LioProfile load_lio_profile(std::string_view name_or_path) {
+  const auto path = dataset::resolve_profile_path(name_or_path);
+  return parse_lio_profile(dataset::read_profile_text(path), path.string(), path.stem().string());
+}
+
+}  // namespace qlio::pipeline

@@ -1,0 +1,26 @@
+#pragma once
+
+#include <string_view>
+
+#include "dataset/profile.hpp"
+#include "pipeline/central_odometry.hpp"
+
+namespace qlio::pipeline {
+
+/// A full run profile: the dataset conventions and the estimator/front-end settings.
+struct LioProfile {
+  dataset::DatasetProfile dataset;
+  CentralConfig central;
+};
+
+/// Loads `config/<name>.yaml` (or a path): the `dataset:` section plus the optional `imu:`,
+/// `preprocess:`, `mapping:` and `estimator:` sections; absent keys keep the CentralConfig
+/// defaults, unknown keys and out-of-range values are errors (common::InputError naming the file
+/// and key). T_body_lidar comes from the dataset section.
+LioProfile load_lio_profile(std::string_view name_or_path);
+
+/// The same from YAML text (for tests); `source` names the document in errors.
+LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source,
+                             std::string_view default_name);
+
+}  // namespace qlio::pipeline

@@ -1,0 +1,104 @@
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "dataset/trajectory_io.hpp"
+#include "tests/cli/cli_test_util.hpp"
+
+namespace qlio::test {
+namespace {
+
+nlohmann::json read_json(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+std::vector<std::string> read_lines(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
+}
+
+// `qlio run` on a short simulation writes the three outputs, consistent with each other, and
+// reports ATE against the simulator's ground truth.
+TEST(RunCommand, CentralOnSimWritesTrajectoryScansAndSummary) {
+  TempDir dir;
+  const auto out = dir.path() / "run";
+  const CliRun run = run_qlio({"run", "--mode", "central", "--source", "sim:day02", "--profile",
+                               "mcd-livox", "--duration", "5", "--out", out.string()});
+  ASSERT_EQ(run.code, 0) << run.err;
+  EXPECT_NE(run.out.find("ATE"), std::string::npos) << run.out;
+  const auto summary = read_json(out / "summary.json");
+  const auto trajectory = dataset::read_tum(out / "trajectory.tum");
+  const auto rows = read_lines(out / "scans.csv");
+  const auto scans = summary["scans"].get<size_t>();
+  EXPECT_GE(scans, 45u);
+  EXPECT_EQ(trajectory.size(), scans);
+  ASSERT_EQ(rows.size(), scans + 1);  // header
+  EXPECT_EQ(rows[0].substr(0, 28), "stamp_s,points_in,points_pre");
+  EXPECT_FALSE(summary["diverged"].get<bool>());
+  ASSERT_TRUE(summary.contains("accuracy"));
+  EXPECT_LT(summary["accuracy"]["ate_trans_percent_of_path"].get<double>(), 1.0);
+  EXPECT_GT(summary["stages"]["total"]["median_ms"].get<double>(), 0.0);
+  EXPECT_TRUE(std::filesystem::exists(out / "groundtruth.tum"));
+  // The per-scan CSV stamps are the trajectory's.
+  std::istringstream last(rows.back());
+  double stamp = 0;
+  last >> stamp;
+  EXPECT_NEAR(stamp, trajectory.back().stamp.sec(), 1e-6);
+}
+
+// The same simulated data through a bag (written by `qlio sim`, read by BagSource) gives the
+// same trajectory as the in-process simulation: the reader is a faithful peer of the source.
+TEST(RunCommand, BagSourceMatchesInProcessSimulation) {
+  TempDir dir;
+  const auto sim_dir = dir.path() / "sim";
+  ASSERT_EQ(run_qlio({"sim", "--sequence", "day10", "--sensor", "livox", "--duration", "4",
+                      "--out", sim_dir.string()})
+                .code,
+            0);
+  const CliRun from_bag = run_qlio(
+      {"run", "--source", "bag:" + (sim_dir / "day10.bag").string(), "--profile", "mcd-livox",
+       "--gt", (sim_dir / "pose_inW.csv").string(), "--out", (dir.path() / "bag").string()});
+  ASSERT_EQ(from_bag.code, 0) << from_bag.err;
+  const CliRun from_sim =
+      run_qlio({"run", "--source", "sim:day10", "--profile", "mcd-livox", "--duration", "4",
+                "--out", (dir.path() / "sim-run").string()});
+  ASSERT_EQ(from_sim.code, 0) << from_sim.err;
+  const auto a = dataset::read_tum(dir.path() / "bag" / "trajectory.tum");
+  const auto b = dataset::read_tum(dir.path() / "sim-run" / "trajectory.tum");
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 30u);
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].stamp, b[i].stamp);
+    EXPECT_LT((a[i].T_world_body.translation() - b[i].T_world_body.translation()).norm(), 1e-4)
+        << i;
+  }
+  EXPECT_TRUE(read_json(dir.path() / "bag" / "summary.json").contains("accuracy"));
+}
+
+TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
+  TempDir dir;
+  const std::string out = (dir.path() / "x").string();
+  CliRun run = run_qlio({"run", "--source", "sim:day99", "--out", out});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("unknown sequence"), std::string::npos) << run.err;
+  run = run_qlio({"run", "--source", "file.bag", "--out", out});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("expected sim:SEQUENCE"), std::string::npos) << run.err;
+  run = run_qlio({"run", "--source", "bag:/nonexistent/a.bag", "--out", out});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("/nonexistent/a.bag"), std::string::npos) << run.err;
+  run = run_qlio({"run", "--source", "sim:day02", "--profile", "nope", "--out", out});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("profile 'nope'"), std::string::npos) << run.err;
+  run = run_qlio({"run", "--mode", "split", "--out", out});
+  EXPECT_NE(run.code, 0);
+}
+
+}  // namespace
+}  // namespace qlio::test

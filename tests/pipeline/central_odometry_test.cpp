@@ -1,0 +1,71 @@
+#include "pipeline/central_odometry.hpp"
+
+#include <gtest/gtest.h>
+
+#include "dataset/metrics.hpp"
+#include "dataset/sim_source.hpp"
+#include "pipeline/lio_profile.hpp"
+
+namespace qlio::pipeline {
+namespace {
+
+struct RunResult {
+  common::Trajectory estimate, ground_truth;
+  std::vector<ScanReport> reports;
+};
+
+RunResult run_simulated(const std::string& profile_name, const std::string& sequence,
+                        double duration_s) {
+  const LioProfile profile = load_lio_profile(profile_name);
+  dataset::SimConfig sim;
+  sim.sequence = sequence;
+  sim.lidar = profile.dataset.lidar;
+  sim.duration_s = duration_s;
+  sim.T_body_lidar = profile.dataset.T_body_lidar;
+  dataset::SimSource source(sim);
+  CentralOdometry odometry(profile.central);
+  RunResult run;
+  auto take = [&](std::vector<ScanReport> reports) {
+    for (auto& r : reports) {
+      run.estimate.push_back(r.pose);
+      run.reports.push_back(std::move(r));
+    }
+  };
+  while (auto event = source.next()) take(odometry.add(*event));
+  take(odometry.finish());
+  run.ground_truth = source.ground_truth_at_scans();
+  return run;
+}
+
+class CentralOdometrySim : public ::testing::TestWithParam<std::string> {};
+
+// End to end on 10 s of simulated day02 (1 s static, then accelerating to cruise speed) with
+// the sensor's MCD profile: every scan after the first is updated, and the trajectory error
+// against the simulator's ground truth stays within a small fraction of the path.
+TEST_P(CentralOdometrySim, TenSecondsOfDay02TrackGroundTruth) {
+  const RunResult run = run_simulated(GetParam(), "day02", 10.0);
+  ASSERT_GE(run.reports.size(), 95u);
+  EXPECT_TRUE(run.reports.front().map_initialized);
+  for (size_t i = 1; i < run.reports.size(); ++i) {
+    EXPECT_TRUE(run.reports[i].updated) << "scan " << i;
+    EXPECT_GT(run.reports[i].points_used, 100u) << "scan " << i;
+  }
+  const dataset::TrajectoryMetrics m =
+      dataset::evaluate_trajectory(run.ground_truth, run.estimate, dataset::MetricsConfig{});
+  EXPECT_GE(m.poses_matched, run.reports.size() - 1);
+  EXPECT_GT(m.path_length_m, 20.0);
+  EXPECT_LT(m.ate_trans_m.rmse, 0.005 * m.path_length_m) << "path " << m.path_length_m << " m";
+  EXPECT_LT(m.ate_trans_m.max, 0.01 * m.path_length_m);
+  EXPECT_LT(m.ate_rot_deg.rmse, 0.5);
+  std::cout << GetParam() << ": ATE " << m.ate_trans_m.rmse << " m over " << m.path_length_m
+            << " m, " << m.ate_rot_deg.rmse << " deg\n";
+}
+
+INSTANTIATE_TEST_SUITE_P(Sensors, CentralOdometrySim, ::testing::Values("mcd-ouster", "mcd-livox"),
+                         [](const auto& info) {
+                           return info.param == "mcd-ouster" ? std::string("Ouster")
+                                                             : std::string("Livox");
+                         });
+
+}  // namespace
+}  // namespace qlio::pipeline

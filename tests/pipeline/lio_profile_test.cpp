@@ -1,0 +1,89 @@
+#include "pipeline/lio_profile.hpp"
+
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "common/error.hpp"
+
+namespace qlio::pipeline {
+namespace {
+
+constexpr const char* kDataset = R"(dataset:
+  lidar: livox
+  lidar_topic: /livox/lidar
+  imu_topic: /vn100/imu
+  lidar_stamp: sweep_start
+  T_body_lidar:
+    rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    translation_m: [0.1, 0.2, 0.3]
+)";
+
+TEST(LioProfile, ShippedProfilesCarryThePaperValues) {
+  for (const char* name : {"mcd-ouster", "mcd-livox"}) {
+    const LioProfile p = load_lio_profile(name);
+    const CentralConfig& c = p.central;
+    EXPECT_DOUBLE_EQ(c.estimator.noise.acc_cov, 6e-2) << name;
+    EXPECT_DOUBLE_EQ(c.estimator.noise.gyr_cov, 5e-3) << name;
+    EXPECT_DOUBLE_EQ(c.estimator.noise.b_acc_cov, 8e-5) << name;
+    EXPECT_DOUBLE_EQ(c.estimator.noise.b_gyr_cov, 3e-6) << name;
+    EXPECT_DOUBLE_EQ(c.preprocess.blind_m, 0.5) << name;
+    EXPECT_EQ(c.estimator.update.max_iterations, 3) << name;
+    EXPECT_TRUE(c.T_body_lidar.isApprox(p.dataset.T_body_lidar)) << name;
+  }
+  const LioProfile os = load_lio_profile("mcd-ouster");
+  EXPECT_DOUBLE_EQ(os.central.preprocess.max_range_m, 150.0);
+  EXPECT_DOUBLE_EQ(os.central.scan_voxel_m, 0.4);
+  EXPECT_DOUBLE_EQ(os.central.map.insert_leaf_m, 0.4);
+  const LioProfile mid = load_lio_profile("mcd-livox");
+  EXPECT_DOUBLE_EQ(mid.central.preprocess.max_range_m, 100.0);
+  EXPECT_DOUBLE_EQ(mid.central.scan_voxel_m, 0.2);
+  EXPECT_DOUBLE_EQ(mid.central.map.insert_leaf_m, 0.2);
+}
+
+TEST(LioProfile, AbsentSectionsKeepDefaults) {
+  const LioProfile p = parse_lio_profile(kDataset, "inline", "x");
+  const CentralConfig defaults;
+  EXPECT_EQ(p.central.scan_voxel_m, defaults.scan_voxel_m);
+  EXPECT_EQ(p.central.association.threads, 1);
+  EXPECT_TRUE(p.central.T_body_lidar.translation().isApprox(Eigen::Vector3d(0.1, 0.2, 0.3)));
+}
+
+TEST(LioProfile, SettingsAreRead) {
+  const std::string text = std::string(kDataset) + R"(
+mapping:
+  ivox_neighborhood: nearby19
+  threads: 2
+  scan_voxel_m: 0.3
+estimator:
+  max_iteration: 4
+)";
+  const LioProfile p = parse_lio_profile(text, "inline", "x");
+  EXPECT_EQ(p.central.map.neighborhood, coprocessor::MapNeighborhood::kNearby19);
+  EXPECT_EQ(p.central.association.threads, 2);
+  EXPECT_DOUBLE_EQ(p.central.scan_voxel_m, 0.3);
+  EXPECT_EQ(p.central.estimator.update.max_iterations, 4);
+}
+
+void expect_error(const std::string& extra, const std::string& needle) {
+  try {
+    parse_lio_profile(std::string(kDataset) + extra, "bad.yaml", "bad");
+    ADD_FAILURE() << "accepted: " << extra;
+  } catch (const common::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+  }
+}
+
+TEST(LioProfile, BadValuesAreNamedErrors) {
+  expect_error("imu:\n  acc_cov: lots\n", "bad.yaml: imu.acc_cov: cannot read 'lots'");
+  expect_error("imu:\n  acc_cov: -1\n", "imu.acc_cov: must be in");
+  expect_error("imu:\n  acc_covv: 1\n", "imu.acc_covv: unknown key");
+  expect_error("mapping:\n  ivox_neighborhood: 7\n",
+               "mapping.ivox_neighborhood: unknown value '7'");
+  expect_error("mapping:\n  threads: 0\n", "mapping.threads: must be in [1, 256]");
+  expect_error("preprocess:\n  blind_m: 5\n  det_range_m: 2\n", "det_range_m: must exceed blind_m");
+  expect_error("estimator: 3\n", "estimator: expected a map");
+}
+
+}  // namespace
+}  // namespace qlio::pipeline
