@@ -288,6 +288,7 @@ void run(const RunOptions& o) {
       {"points_downsampled_mean", mean_of(reports, &pipeline::ScanReport::points_downsampled)},
       {"points_used_mean", mean_of(reports, &pipeline::ScanReport::points_used)},
       {"map_points", odometry.map().point_count()},
+      {"map_voxels", odometry.map().voxel_count()},
       {"map_bytes", odometry.map().memory_bytes()},
       {"stages", stage_json(reports)},
       {"wall_s", wall_s},

@@ -15,6 +15,37 @@ constexpr double kMinRelativePivot = 1e-12;
 /// FAST-LIO2's gate 1 - 0.9 |r| / sqrt(|p|) > 0.9 is |p| > (0.9 / 0.1)^2 r^2.
 constexpr double kResidualGateFactor = 81.0;
 
+/// Spreads the low 21 bits of v so that two zero bits separate each (for a 63-bit Morton code).
+uint64_t spread_bits(uint64_t v) {
+  v &= 0x1fffff;
+  v = (v | v << 32) & 0x1f00000000ffffull;
+  v = (v | v << 16) & 0x1f0000ff0000ffull;
+  v = (v | v << 8) & 0x100f00f00f00f00full;
+  v = (v | v << 4) & 0x10c30c30c30c30c3ull;
+  v = (v | v << 2) & 0x1249249249249249ull;
+  return v;
+}
+
+/// Indices of the points sorted by the Morton code of their cell (ties keep index order).
+std::vector<uint32_t> z_order(const std::vector<Eigen::Vector3f>& points, double cell_m) {
+  constexpr int64_t kOffset = int64_t{1} << 20;  // cells are centred on the sensor
+  std::vector<std::pair<uint64_t, uint32_t>> keyed(points.size());
+  const double inv_cell = cell_m > 0.0 ? 1.0 / cell_m : 1.0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    uint64_t code = 0;
+    for (int axis = 0; axis < 3; ++axis) {
+      const double c = std::floor(static_cast<double>(points[i][axis]) * inv_cell);
+      const auto cell = static_cast<int64_t>(std::clamp(c, -1e6, 1e6)) + kOffset;
+      code |= spread_bits(static_cast<uint64_t>(cell)) << axis;
+    }
+    keyed[i] = {code, static_cast<uint32_t>(i)};
+  }
+  std::sort(keyed.begin(), keyed.end());
+  std::vector<uint32_t> order(points.size());
+  for (size_t i = 0; i < keyed.size(); ++i) order[i] = keyed[i].second;
+  return order;
+}
+
 }  // namespace
 
 std::optional<Plane> fit_plane(const Neighbors& neighbors, double max_point_distance_m) {
@@ -61,6 +92,7 @@ void PlaneAssociator::reset(const std::vector<Eigen::Vector3f>& p_lidar) {
   has_plane_.assign(n, 0);
   residuals_m_.assign(n, 0.0);
   accepted_.assign(n, 0);
+  search_order_ = z_order(p_lidar_, config_.search_order_cell_m);
 }
 
 std::vector<PlaneMatch> PlaneAssociator::associate(const LocalMap& map,
@@ -77,7 +109,7 @@ std::vector<PlaneMatch> PlaneAssociator::associate(const LocalMap& map,
   const bool parallel = threads > 1 && search;
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 256) if (parallel)
   for (int64_t i = 0; i < n; ++i) {
-    const auto s = static_cast<size_t>(i);
+    const size_t s = search_order_[static_cast<size_t>(i)];
     const Eigen::Vector3d p_lidar = p_lidar_[s].cast<double>();
     const Eigen::Vector3d p_world = R * p_lidar + t;
     if (search) {

@@ -23,6 +23,7 @@ std::optional<Plane> fit_plane(const Neighbors& neighbors, double max_point_dist
 
 struct AssociationConfig {
   int num_neighbors = 5;
+  double search_order_cell_m = 1.0;    ///< cell of the Z-order the points are searched in [m]
   double max_neighbor_dist2_m2 = 5.0;  ///< the k-th neighbour must be this close [m^2]
   double plane_threshold_m = 0.1;      ///< every neighbour within this of the fitted plane
   int threads = 1;                     ///< worker threads for the search (1 = this thread)
@@ -67,6 +68,9 @@ class PlaneAssociator {
   // Per-point results of the last associate() (slots, so that threads never share a write).
   std::vector<double> residuals_m_;
   std::vector<uint8_t> accepted_;
+  /// The order the points are searched in: along a Z-order curve of their positions, so that
+  /// consecutive map queries touch the same cells (the search is bound by memory latency).
+  std::vector<uint32_t> search_order_;
 };
 
 /// The measurement row of one match (FAST-LIO2 h_share_model): with p_B = T_body_lidar p_L,
