@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what is missing, builds, and runs the main job on the built-in default data:
 # simulate 20 s of the day02 sequence (OS1-128, 1024 columns, VN100 IMU) into an MCD-layout
-# ROS1 bag with ground truth, then print its summary and check the ground truth with qlio eval.
+# ROS1 bag with ground truth, run the central (float, FAST-LIO2-class) odometry on that bag,
+# and print the headline figures: time per scan and trajectory error against the ground truth.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="${QLIO_DEMO_OUT:-$root/out/demo}"
@@ -13,5 +14,8 @@ echo "== qlio sim --sequence day02 --sensor ouster --duration 20 --out $out"
 "$qlio" sim --sequence day02 --sensor ouster --duration 20 --out "$out"
 echo "== qlio inspect --bag $out/day02.bag --profile mcd-ouster"
 "$qlio" inspect --bag "$out/day02.bag" --profile mcd-ouster
-echo "== qlio eval --gt $out/pose_inW.csv --est $out/groundtruth.tum (ground truth against itself)"
-"$qlio" eval --gt "$out/pose_inW.csv" --est "$out/groundtruth.tum"
+echo "== qlio run --mode central --source bag:$out/day02.bag --gt $out/pose_inW.csv --out $out/central"
+"$qlio" run --mode central --source "bag:$out/day02.bag" --profile mcd-ouster \
+  --gt "$out/pose_inW.csv" --out "$out/central"
+echo "== qlio eval --gt $out/pose_inW.csv --est $out/central/trajectory.tum"
+"$qlio" eval --gt "$out/pose_inW.csv" --est "$out/central/trajectory.tum"
