@@ -195,6 +195,14 @@ nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Traject
           {"rpe_delta_m", m.rpe_delta}};
 }
 
+nlohmann::json final_state_json(const host::NavState& x) {
+  auto vec = [](const Eigen::Vector3d& v) { return std::vector<double>{v.x(), v.y(), v.z()}; };
+  return {{"gravity_norm_mps2", x.gravity_mps2.norm()},
+          {"bias_gyro_radps", vec(x.bias_gyro_radps)},
+          {"bias_acc_mps2", vec(x.bias_acc_mps2)},
+          {"speed_mps", x.v_world_mps.norm()}};
+}
+
 long peak_rss_kib() {
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
@@ -291,6 +299,7 @@ void run(const RunOptions& o) {
       {"map_voxels", odometry.map().voxel_count()},
       {"map_bytes", odometry.map().memory_bytes()},
       {"stages", stage_json(reports)},
+      {"final_state", final_state_json(odometry.estimator().belief().x)},
       {"wall_s", wall_s},
       {"peak_rss_kib", peak_rss_kib()},
       {"out_dir", out.string()},
