@@ -5,14 +5,9 @@
 # Environment: QLIO_BENCH_DURATION (default 60 s), QLIO_BENCH_JOBS (parallel runs, default 2),
 # QLIO_BENCH_MODE (default central).
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-qlio="${QLIO_BUILD_DIR:-$root/build}/cli/qlio"
-out="${1:-$(mktemp -d)}"
-duration="${QLIO_BENCH_DURATION:-60}"
+source "$(dirname "${BASH_SOURCE[0]}")/bench_env.sh"
 jobs="${QLIO_BENCH_JOBS:-2}"
 mode="${QLIO_BENCH_MODE:-central}"
-[ -x "$qlio" ] || { echo "build first: scripts/build.sh" >&2; exit 1; }
-mkdir -p "$out"
 sequences=(day01 day02 day10 night04 night08 night13)
 cases=()
 for seq in "${sequences[@]}"; do
@@ -56,5 +51,5 @@ for sensor, rows in agg.items():
               f"max {max(r[0] for r in ok):.3f}%, max rotation {max(r[1] for r in ok):.3f} deg, "
               f"{len(rows) - len(ok)} failed")
 PY
-[ -z "${1:-}" ] && rm -rf "$out"
+[ "$bench_cleanup" = 1 ] && rm -rf "$out"
 exit 0

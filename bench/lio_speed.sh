@@ -6,13 +6,8 @@
 # Stage times come from the pipeline's own clock (scans.csv / summary.json); the simulator's
 # ray casting runs in the same process but outside the timed stages.
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-qlio="${QLIO_BUILD_DIR:-$root/build}/cli/qlio"
-out="${1:-$(mktemp -d)}"
-duration="${QLIO_BENCH_DURATION:-60}"
+source "$(dirname "${BASH_SOURCE[0]}")/bench_env.sh"
 sequence="${QLIO_BENCH_SEQUENCE:-day02}"
-[ -x "$qlio" ] || { echo "build first: scripts/build.sh" >&2; exit 1; }
-mkdir -p "$out"
 printf "%-8s %3s %8s %8s | %9s %9s %9s %9s %9s %9s | %8s %8s\n" sensor thr median p99 \
   preproc undist downs assoc solve insert RSS_MiB map_MiB
 for profile in mcd-ouster mcd-livox; do
@@ -34,5 +29,5 @@ print(f"{sensor:<8} {sys.argv[4]:>3} {m('total'):8.2f} {st['total']['p99_ms']:8.
 PY
   done
 done
-[ -z "${1:-}" ] && rm -rf "$out"
+[ "$bench_cleanup" = 1 ] && rm -rf "$out"
 exit 0

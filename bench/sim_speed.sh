@@ -4,12 +4,7 @@
 #   bench/sim_speed.sh [OUT_DIR]      (default: a temporary directory, removed afterwards)
 # Prints one line per case with the ratio, points per scan and bag bytes per second of data.
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-qlio="${QLIO_BUILD_DIR:-$root/build}/cli/qlio"
-out="${1:-$(mktemp -d)}"
-mkdir -p "$out"
-duration="${QLIO_BENCH_DURATION:-60}"
-[ -x "$qlio" ] || { echo "build first: scripts/build.sh" >&2; exit 1; }
+source "$(dirname "${BASH_SOURCE[0]}")/bench_env.sh"
 printf "%-18s %-8s %10s %10s %12s %14s %12s\n" case bag wall_s ratio pts/scan returns/scan bag_MB/s
 for sensor in ouster livox; do
   for bag in no yes; do
@@ -28,5 +23,5 @@ PY
     rm -f "$out/$sensor"/*.bag
   done
 done
-[ -z "${1:-}" ] && rm -rf "$out"
+[ "$bench_cleanup" = 1 ] && rm -rf "$out"
 exit 0
