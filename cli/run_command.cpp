@@ -316,6 +316,15 @@ void run(const RunOptions& o) {
   } else {
     print_summary(summary);
   }
+  if (!odometry.estimator().initialized()) {
+    throw common::InputError(fmt::format(
+        "the IMU never rested for {} consecutive samples (turn rate <= {} rad/s, |acc - mean| <= "
+        "{} m/s^2), so the filter did not start; {} scans were skipped. Start the data at a "
+        "standstill or relax imu.init_max_gyro_radps / imu.init_max_acc_deviation_mps2",
+        profile.central.estimator.init.min_samples,
+        profile.central.estimator.init.max_gyro_norm_radps,
+        profile.central.estimator.init.max_acc_deviation_mps2, odometry.scans_before_init()));
+  }
   if (has_diverged) {
     throw common::InputError(fmt::format("the estimate diverged after {} scans (outputs in {})",
                                          reports.size(), out.string()));

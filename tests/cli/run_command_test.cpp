@@ -57,17 +57,16 @@ TEST(RunCommand, CentralOnSimWritesTrajectoryScansAndSummary) {
 TEST(RunCommand, BagSourceMatchesInProcessSimulation) {
   TempDir dir;
   const auto sim_dir = dir.path() / "sim";
-  ASSERT_EQ(run_qlio({"sim", "--sequence", "day10", "--sensor", "livox", "--duration", "4",
-                      "--out", sim_dir.string()})
+  ASSERT_EQ(run_qlio({"sim", "--sequence", "day10", "--sensor", "livox", "--duration", "4", "--out",
+                      sim_dir.string()})
                 .code,
             0);
   const CliRun from_bag = run_qlio(
       {"run", "--source", "bag:" + (sim_dir / "day10.bag").string(), "--profile", "mcd-livox",
        "--gt", (sim_dir / "pose_inW.csv").string(), "--out", (dir.path() / "bag").string()});
   ASSERT_EQ(from_bag.code, 0) << from_bag.err;
-  const CliRun from_sim =
-      run_qlio({"run", "--source", "sim:day10", "--profile", "mcd-livox", "--duration", "4",
-                "--out", (dir.path() / "sim-run").string()});
+  const CliRun from_sim = run_qlio({"run", "--source", "sim:day10", "--profile", "mcd-livox",
+                                    "--duration", "4", "--out", (dir.path() / "sim-run").string()});
   ASSERT_EQ(from_sim.code, 0) << from_sim.err;
   const auto a = dataset::read_tum(dir.path() / "bag" / "trajectory.tum");
   const auto b = dataset::read_tum(dir.path() / "sim-run" / "trajectory.tum");
@@ -98,6 +97,26 @@ TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
   EXPECT_NE(run.err.find("profile 'nope'"), std::string::npos) << run.err;
   run = run_qlio({"run", "--mode", "split", "--out", out});
   EXPECT_NE(run.code, 0);
+}
+
+// Data that never rests (here: a zero turn-rate limit no real gyro meets) cannot start the filter:
+// the run says so instead of writing an empty trajectory.
+TEST(RunCommand, NoStaticImuStartIsAClearError) {
+  TempDir dir;
+  std::ifstream in(std::string(QLIO_SOURCE_DIR) + "/config/mcd-livox.yaml");
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string yaml = text.str();
+  const std::string anchor = "  init_samples: 20\n";
+  ASSERT_NE(yaml.find(anchor), std::string::npos);
+  yaml.replace(yaml.find(anchor), anchor.size(), anchor + "  init_max_gyro_radps: 0.0\n");
+  const auto profile = dir.path() / "restless.yaml";
+  std::ofstream(profile) << yaml;
+  const CliRun run = run_qlio({"run", "--source", "sim:day02", "--profile", profile.string(),
+                               "--duration", "2", "--out", (dir.path() / "x").string(), "--quiet"});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("the IMU never rested for 20 consecutive samples"), std::string::npos)
+      << run.err;
 }
 
 }  // namespace
