@@ -153,6 +153,20 @@ void BM_LocalMapKnn(benchmark::State& state) {
 }
 BENCHMARK(BM_LocalMapKnn)->Unit(benchmark::kNanosecond);
 
+/// knn_batch over the first range(0) queries again and again (so cached after the first pass),
+/// per query.
+void BM_LocalMapKnnBatchCached(benchmark::State& state) {
+  MapFixture& f = map_fixture();
+  const auto n = static_cast<size_t>(state.range(0));
+  std::vector<Neighbors> out(n);
+  for (auto _ : state) {
+    f.map.knn_batch(std::span(f.query_world.data(), n), 5, out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations() * n));
+}
+BENCHMARK(BM_LocalMapKnnBatchCached)->Arg(256)->Unit(benchmark::kMicrosecond);
+
 void BM_Associate(benchmark::State& state) {
   MapFixture& f = map_fixture();
   AssociationConfig config;

@@ -1,7 +1,10 @@
 #include "coprocessor/local_map.hpp"
 
 #include <algorithm>
+#include <bit>
+#include <cassert>
 #include <cmath>
+#include <limits>
 
 #include "coprocessor/grid_key.hpp"
 
@@ -18,6 +21,14 @@ constexpr float kPruneMarginCells = 1e-3f;
 /// Slack of the voxel-centre box test, so that a point on its own box's face still counts as in
 /// the box after rounding (an exact duplicate must be blocked by itself).
 constexpr double kBoxTolerance_m = 1e-6;
+/// knn_batch prefetches the slots of the query this far ahead and the points of the one
+/// kPointsAhead ahead; the ring of looked-up queries is a power of two > kSlotAhead.
+constexpr size_t kSlotAhead = 8;
+constexpr size_t kPointsAhead = 4;
+constexpr size_t kLookupRing = 16;
+static_assert(kLookupRing > kSlotAhead && (kLookupRing & (kLookupRing - 1)) == 0);
+static_assert(kPointsAhead < kSlotAhead);
+constexpr size_t kCacheLineBytes = 64;
 
 /// One hash table slot: a cell key, the index of its cell (kNone when the slot is free), and a
 /// view of the cell's points, so that a search reads the slot and then the points directly.
@@ -65,23 +76,48 @@ size_t neighborhood_size(MapNeighborhood neighborhood) {
   return 7;
 }
 
-/// Adds one candidate to a sorted k-best list (k = capacity of the search).
-inline void offer(Neighbors& out, int k, const Eigen::Vector3f& p, float d2) {
-  int j;
-  if (out.count < k) {
-    j = out.count++;
-  } else if (d2 < out.dist2_m2[static_cast<size_t>(k - 1)]) {
-    j = k - 1;
-  } else {
-    return;
+/// The kMaxNeighbors nearest candidates offered so far, closest first, as sort keys: a squared
+/// distance's bits (non-negative floats order like their bit patterns) above a 32-bit candidate
+/// id that grows in offer order, so that ties keep the earlier offered first. Empty entries are
+/// UINT64_MAX. The first k entries are the k nearest for any k <= kMaxNeighbors.
+struct TopK {
+  std::array<uint64_t, Neighbors::kMaxNeighbors> keys;
+
+  TopK() { keys.fill(UINT64_MAX); }
+
+  static uint64_t key(float d2, uint32_t id) {
+    return static_cast<uint64_t>(std::bit_cast<uint32_t>(d2)) << 32 | id;
   }
-  for (; j > 0 && out.dist2_m2[static_cast<size_t>(j - 1)] > d2; --j) {
-    out.dist2_m2[static_cast<size_t>(j)] = out.dist2_m2[static_cast<size_t>(j - 1)];
-    out.points[static_cast<size_t>(j)] = out.points[static_cast<size_t>(j - 1)];
+  static float dist2(uint64_t key) {
+    return std::bit_cast<float>(static_cast<uint32_t>(key >> 32));
   }
-  out.dist2_m2[static_cast<size_t>(j)] = d2;
-  out.points[static_cast<size_t>(j)] = p;
-}
+  static uint32_t id(uint64_t key) { return static_cast<uint32_t>(key); }
+
+  /// Inserts a candidate without branches (a search offers tens of points in random order, so a
+  /// branchy insertion mispredicts most of the time). Entry j takes entry j - 1 if that is larger
+  /// than the candidate, else the candidate if entry j is larger, else keeps its own; every entry
+  /// is compared with the old list, so the points of a cell do not wait on each other long. The
+  /// selects are masks, as compilers turn plain ternaries here back into branches.
+  void offer(uint64_t candidate) {
+    std::array<uint64_t, Neighbors::kMaxNeighbors> larger;  // all ones where keys[j] > candidate
+#pragma GCC unroll 8
+    for (size_t j = 0; j < keys.size(); ++j) {
+      larger[j] = uint64_t{0} - static_cast<uint64_t>(candidate < keys[j]);
+    }
+#pragma GCC unroll 8
+    for (size_t j = keys.size() - 1; j > 0; --j) {
+      const uint64_t own = (candidate & larger[j]) | (keys[j] & ~larger[j]);
+      keys[j] = (keys[j - 1] & larger[j - 1]) | (own & ~larger[j - 1]);
+    }
+    keys[0] = (candidate & larger[0]) | (keys[0] & ~larger[0]);
+  }
+  /// The k-th smallest squared distance (+inf's bits, or NaN's, while fewer were offered).
+  float kth_dist2(size_t k) const { return dist2(keys[k - 1]); }
+};
+
+/// A candidate id: the visited cell's number (< 32) above the point's index in its cell.
+constexpr int kCellIdShift = 27;
+static_assert(kNeighborOffsets.size() <= (size_t{1} << (32 - kCellIdShift)));
 
 /// The voxel-centre rule: false when a neighbour inside p's box of side f (centre
 /// c = (floor(p / f) + 0.5) f) is at least as close to c as p is.
@@ -251,11 +287,18 @@ struct LocalMap::Impl {
     slot.count = static_cast<uint32_t>(points.size());
   }
 
-  Neighbors knn(const Eigen::Vector3f& q, int k) const {
-    Neighbors out;
-    k = std::clamp(k, 0, Neighbors::kMaxNeighbors);
-    if (k == 0 || !q.allFinite()) return out;
-    const CellKey center = key_of(q);
+  /// The cells of one query, looked up ahead of its search (knn_batch).
+  struct Lookup {
+    Eigen::Vector3f q = Eigen::Vector3f::Zero();
+    CellKey center;
+    bool valid = false;
+    std::array<const Slot*, kNeighborOffsets.size()> slots{};
+  };
+
+  /// The k nearest points to q among the visited cells around `center` (= key_of(q)); the slot of
+  /// visited cell n is slot_of(n) (nullptr for an empty cell), asked only for unpruned cells.
+  template <typename SlotOf>
+  Neighbors search(const Eigen::Vector3f& q, const CellKey& center, int k, SlotOf&& slot_of) const {
     const auto res_m = static_cast<float>(resolution_m);
     const float half_m = res_m * (0.5f + kPruneMarginCells);
     // q relative to its cell's centre, each coordinate in about [-res/2, res/2].
@@ -265,21 +308,99 @@ struct LocalMap::Impl {
     const auto gap = [&](int o, float l) {
       return o == 0 ? 0.f : std::max(half_m - static_cast<float>(o) * l, 0.f);
     };
+    TopK best;
+    size_t offered = 0;
+    std::array<const Slot*, kNeighborOffsets.size()> seen;
     for (size_t n = 0; n < visited_cells; ++n) {
       const CellKey& o = kNeighborOffsets[n];
-      if (out.count == k) {
+      if (offered >= static_cast<size_t>(k)) {
         // Skip the cell when even its nearest face is beyond the current k-th neighbour.
         const float gx = gap(o.x, local.x()), gy = gap(o.y, local.y()), gz = gap(o.z, local.z());
-        if (gx * gx + gy * gy + gz * gz >= out.dist2_m2[static_cast<size_t>(k - 1)]) continue;
+        if (gx * gx + gy * gy + gz * gz >= best.kth_dist2(static_cast<size_t>(k))) continue;
       }
-      const Slot* slot = find(CellKey{center.x + o.x, center.y + o.y, center.z + o.z});
+      const Slot* slot = slot_of(n);
+      seen[n] = slot;
       if (slot == nullptr) continue;
+      // Cells never hold 2^27 points (that would be 1.6 GB), so the ids stay unique.
+      const auto cell_id = static_cast<uint32_t>(n) << kCellIdShift;
       for (uint32_t i = 0; i < slot->count; ++i) {
-        const Eigen::Vector3f& p = slot->points[i];
-        offer(out, k, p, (p - q).squaredNorm());
+        best.offer(TopK::key((slot->points[i] - q).squaredNorm(), cell_id | i));
       }
+      offered += slot->count;
     }
+    Neighbors out;
+    const auto found = std::min(offered, static_cast<size_t>(k));
+    for (size_t j = 0; j < found; ++j) {
+      const uint32_t id = TopK::id(best.keys[j]);
+      out.points[j] = seen[id >> kCellIdShift]->points[id & ((1u << kCellIdShift) - 1)];
+      out.dist2_m2[j] = TopK::dist2(best.keys[j]);
+    }
+    out.count = static_cast<int>(found);
     return out;
+  }
+
+  Neighbors knn(const Eigen::Vector3f& q, int k) const {
+    k = std::clamp(k, 0, Neighbors::kMaxNeighbors);
+    if (k == 0 || !q.allFinite()) return Neighbors{};
+    const CellKey center = key_of(q);
+    return search(q, center, k, [&](size_t n) {
+      const CellKey& o = kNeighborOffsets[n];
+      return find(CellKey{center.x + o.x, center.y + o.y, center.z + o.z});
+    });
+  }
+
+  /// Stage 1 of knn_batch: the query's cells, and a prefetch of their home slots.
+  void prefetch_slots(const Eigen::Vector3f& q, Lookup& lookup) const {
+    lookup.valid = q.allFinite();
+    if (!lookup.valid) return;
+    lookup.q = q;
+    lookup.center = key_of(q);
+    for (size_t n = 0; n < visited_cells; ++n) {
+      const CellKey& o = kNeighborOffsets[n];
+      const CellKey key{lookup.center.x + o.x, lookup.center.y + o.y, lookup.center.z + o.z};
+      __builtin_prefetch(&slots[home(key)]);
+    }
+  }
+
+  /// Stage 2 of knn_batch: the query's slots (now likely cached), and a prefetch of their points.
+  void prefetch_points(Lookup& lookup) const {
+    if (!lookup.valid) return;
+    for (size_t n = 0; n < visited_cells; ++n) {
+      const CellKey& o = kNeighborOffsets[n];
+      const Slot* slot =
+          find(CellKey{lookup.center.x + o.x, lookup.center.y + o.y, lookup.center.z + o.z});
+      lookup.slots[n] = slot;
+      if (slot == nullptr || slot->count == 0) continue;
+      const char* begin = reinterpret_cast<const char*>(slot->points);
+      const char* last = reinterpret_cast<const char*>(slot->points + slot->count) - 1;
+      for (const char* line = begin; line <= last; line += kCacheLineBytes) {
+        __builtin_prefetch(line);
+      }
+      __builtin_prefetch(last);
+    }
+  }
+
+  void knn_batch(std::span<const Eigen::Vector3f> q, int k, std::span<Neighbors> out) const {
+    k = std::clamp(k, 0, Neighbors::kMaxNeighbors);
+    const size_t n = q.size();
+    if (k == 0) {
+      std::fill_n(out.begin(), n, Neighbors{});
+      return;
+    }
+    // Query i + kSlotAhead has its slots prefetched and i + kPointsAhead its points, while i is
+    // searched (the ring holds the kSlotAhead + 1 queries in flight).
+    std::array<Lookup, kLookupRing> ring;
+    const auto at = [&](size_t i) -> Lookup& { return ring[i & (kLookupRing - 1)]; };
+    for (size_t i = 0; i < std::min(n, kSlotAhead); ++i) prefetch_slots(q[i], at(i));
+    for (size_t i = 0; i < std::min(n, kPointsAhead); ++i) prefetch_points(at(i));
+    for (size_t i = 0; i < n; ++i) {
+      if (i + kSlotAhead < n) prefetch_slots(q[i + kSlotAhead], at(i + kSlotAhead));
+      if (i + kPointsAhead < n) prefetch_points(at(i + kPointsAhead));
+      const Lookup& lookup = at(i);
+      out[i] = lookup.valid
+                   ? search(lookup.q, lookup.center, k, [&](size_t c) { return lookup.slots[c]; })
+                   : Neighbors{};
+    }
   }
 
   double resolution_m;
@@ -313,6 +434,12 @@ LocalMap& LocalMap::operator=(LocalMap&& other) noexcept = default;
 
 Neighbors LocalMap::knn(const Eigen::Vector3f& q_world, int k) const {
   return impl_->knn(q_world, k);
+}
+
+void LocalMap::knn_batch(std::span<const Eigen::Vector3f> q_world, int k,
+                         std::span<Neighbors> out) const {
+  assert(out.size() >= q_world.size());
+  impl_->knn_batch(q_world, k, out);
 }
 
 void LocalMap::add_points(const std::vector<Eigen::Vector3f>& p_world) {

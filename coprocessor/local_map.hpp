@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <vector>
 
 namespace qlio::coprocessor {
@@ -45,6 +46,12 @@ class LocalMap {
   /// query's cell and its 6 face, 12 edge and 8 corner neighbours per `neighborhood`), closest
   /// first. Fewer than k when the visited cells hold fewer points. Does not touch the LRU.
   Neighbors knn(const Eigen::Vector3f& q_world, int k) const;
+
+  /// knn(q_world[i], k) into out[i] for every query (out.size() >= q_world.size()), with exactly
+  /// the same results. Faster for a run of spatially coherent queries (e.g. in Z-order): the
+  /// cells of the next queries are looked up and prefetched while the current one is searched,
+  /// so that their cache misses overlap.
+  void knn_batch(std::span<const Eigen::Vector3f> q_world, int k, std::span<Neighbors> out) const;
 
   /// Adds points unconditionally (the first scan). Non-finite points are ignored.
   void add_points(const std::vector<Eigen::Vector3f>& p_world);

@@ -2,7 +2,9 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <span>
 
 #include "common/geometry.hpp"
 
@@ -14,6 +16,9 @@ namespace {
 constexpr double kMinRelativePivot = 1e-12;
 /// FAST-LIO2's gate 1 - 0.9 |r| / sqrt(|p|) > 0.9 is |p| > (0.9 / 0.1)^2 r^2.
 constexpr double kResidualGateFactor = 81.0;
+/// Points are searched in chunks of this many (in search order): one knn_batch call each, and
+/// the unit of work a thread takes.
+constexpr int64_t kSearchChunk = 256;
 
 /// Spreads the low 21 bits of v so that two zero bits separate each (for a 63-bit Morton code).
 uint64_t spread_bits(uint64_t v) {
@@ -104,32 +109,47 @@ std::vector<PlaneMatch> PlaneAssociator::associate(const LocalMap& map,
   const auto n = static_cast<int64_t>(p_lidar_.size());
   const int threads = std::max(config_.threads, 1);
   // Only the search is worth threads: without it the loop is a transform and a dot product per
-  // point, cheaper than waking a team. Every iteration writes only slot i, so the result does
-  // not depend on the schedule.
+  // point, cheaper than waking a team. Every chunk writes only its own points' slots, so the
+  // result does not depend on the schedule.
   const bool parallel = threads > 1 && search;
-#pragma omp parallel for num_threads(threads) schedule(dynamic, 256) if (parallel)
-  for (int64_t i = 0; i < n; ++i) {
-    const size_t s = search_order_[static_cast<size_t>(i)];
-    const Eigen::Vector3d p_lidar = p_lidar_[s].cast<double>();
-    const Eigen::Vector3d p_world = R * p_lidar + t;
+  const int64_t chunks = (n + kSearchChunk - 1) / kSearchChunk;
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (parallel)
+  for (int64_t chunk = 0; chunk < chunks; ++chunk) {
+    const auto begin = static_cast<size_t>(chunk * kSearchChunk);
+    const size_t end = std::min(begin + static_cast<size_t>(kSearchChunk), p_lidar_.size());
+    std::array<Eigen::Vector3f, kSearchChunk> q_world;
+    std::array<Neighbors, kSearchChunk> found;
     if (search) {
-      Neighbors& nb = neighbors_[s];
-      nb = map.knn(p_world.cast<float>(), k);
-      has_neighbors_[s] =
-          nb.count == k && nb.dist2_m2[static_cast<size_t>(k - 1)] <= config_.max_neighbor_dist2_m2;
-      has_plane_[s] = 0;
-      if (has_neighbors_[s]) {
-        if (const std::optional<Plane> plane = fit_plane(nb, config_.plane_threshold_m)) {
-          planes_[s] = *plane;
-          has_plane_[s] = 1;
+      for (size_t i = begin; i < end; ++i) {
+        const Eigen::Vector3d p_lidar = p_lidar_[search_order_[i]].cast<double>();
+        q_world[i - begin] = (R * p_lidar + t).cast<float>();
+      }
+      map.knn_batch(std::span(q_world.data(), end - begin), k,
+                    std::span(found.data(), end - begin));
+    }
+    for (size_t i = begin; i < end; ++i) {
+      const size_t s = search_order_[i];
+      const Eigen::Vector3d p_lidar = p_lidar_[s].cast<double>();
+      const Eigen::Vector3d p_world = R * p_lidar + t;
+      if (search) {
+        Neighbors& nb = neighbors_[s];
+        nb = found[i - begin];
+        has_neighbors_[s] = nb.count == k && nb.dist2_m2[static_cast<size_t>(k - 1)] <=
+                                                 config_.max_neighbor_dist2_m2;
+        has_plane_[s] = 0;
+        if (has_neighbors_[s]) {
+          if (const std::optional<Plane> plane = fit_plane(nb, config_.plane_threshold_m)) {
+            planes_[s] = *plane;
+            has_plane_[s] = 1;
+          }
         }
       }
+      accepted_[s] = 0;
+      if (!has_plane_[s]) continue;
+      const double r = planes_[s].normal.dot(p_world) + planes_[s].offset_m;
+      residuals_m_[s] = r;
+      accepted_[s] = accept_residual(r, p_lidar.norm());
     }
-    accepted_[s] = 0;
-    if (!has_plane_[s]) continue;
-    const double r = planes_[s].normal.dot(p_world) + planes_[s].offset_m;
-    residuals_m_[s] = r;
-    accepted_[s] = accept_residual(r, p_lidar.norm());
   }
 
   std::vector<PlaneMatch> matches;

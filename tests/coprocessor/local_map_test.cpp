@@ -93,6 +93,46 @@ TEST_P(LocalMapKnn, EqualsBruteForceOverTheVisitedCells) {
   EXPECT_GE(equal_to_global, at_least);
 }
 
+void expect_same_neighbors(const Neighbors& a, const Neighbors& b, const std::string& what) {
+  ASSERT_EQ(a.count, b.count) << what;
+  for (size_t i = 0; i < static_cast<size_t>(a.count); ++i) {
+    EXPECT_EQ(a.dist2_m2[i], b.dist2_m2[i]) << what << " rank " << i;
+    EXPECT_EQ(a.points[i], b.points[i]) << what << " rank " << i;
+  }
+}
+
+TEST_P(LocalMapKnn, BatchEqualsPerQueryKnnIncludingTies) {
+  LocalMapConfig config;
+  config.resolution_m = 0.5;
+  config.neighborhood = GetParam();
+  LocalMap map(config);
+  // Random points plus a 0.1 m lattice, whose points are often exactly as far from a query
+  // (ties must resolve the same way), and queries on and between lattice points.
+  std::vector<Eigen::Vector3f> points = random_points(5000, 2.f, 3);
+  for (int x = -10; x <= 10; ++x) {
+    for (int y = -10; y <= 10; ++y) {
+      points.emplace_back(0.1f * static_cast<float>(x), 0.1f * static_cast<float>(y), 0.75f);
+    }
+  }
+  map.add_points(points);
+  std::vector<Eigen::Vector3f> queries = random_points(600, 2.5f, 4);
+  for (int i = -8; i <= 8; ++i) {
+    queries.emplace_back(0.05f * static_cast<float>(i), 0.1f * static_cast<float>(i % 3), 0.75f);
+  }
+  queries.emplace_back(NAN, 0.f, 0.f);
+  queries.emplace_back(50.f, 50.f, 50.f);  // no visited cell
+  for (int k : {0, 1, 3, 5, 9}) {
+    std::vector<Neighbors> batch(queries.size());
+    map.knn_batch(queries, k, batch);
+    for (size_t i = 0; i < queries.size(); ++i) {
+      expect_same_neighbors(batch[i], map.knn(queries[i], k),
+                            "k " + std::to_string(k) + " query " + std::to_string(i));
+    }
+  }
+  std::vector<Neighbors> none;
+  map.knn_batch({}, 5, none);  // an empty batch is fine
+}
+
 INSTANTIATE_TEST_SUITE_P(Neighborhoods, LocalMapKnn,
                          ::testing::Values(MapNeighborhood::kNearby7, MapNeighborhood::kNearby19,
                                            MapNeighborhood::kNearby27),
