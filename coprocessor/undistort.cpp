@@ -76,26 +76,38 @@ void undistort(TimedCloud& cloud, const IntraScanMotion& motion,
   const std::vector<Segment> segments = make_segments(motion);
   if (segments.empty() || cloud.empty()) return;
   const Eigen::Isometry3d T_lidar_body = T_body_lidar.inverse();
+  const Eigen::Matrix3d R_lidar_body = T_lidar_body.linear();
+  // Per segment, T_LB T_end_body(t) T_BL p = M Exp(a phi) q + c + a d with q = T_BL p,
+  // M = R_LB R0, c = R_LB p0 + t_LB and d = R_LB dp.
+  struct Frame {
+    Eigen::Matrix3d M;
+    Eigen::Vector3d c_m, d_m;
+  };
+  std::vector<Frame> frames(segments.size());
+  for (size_t i = 0; i < segments.size(); ++i) {
+    frames[i].M = R_lidar_body * segments[i].R0;
+    frames[i].c_m = R_lidar_body * segments[i].p0_m + T_lidar_body.translation();
+    frames[i].d_m = R_lidar_body * segments[i].dp_m;
+  }
   size_t seg = 0;
-  // Points of one firing (an Ouster column) share their time: the transform is computed once.
+  // Points of one firing (an Ouster column) share their time: the rotation is computed once.
   double cached_t_s = 0.0;
   bool have_cache = false;
-  Eigen::Matrix3f R_cached = Eigen::Matrix3f::Identity();
-  Eigen::Vector3f t_cached = Eigen::Vector3f::Zero();
+  RotationIncrement E;
+  Eigen::Vector3d t_m = Eigen::Vector3d::Zero();
   for (TimedPoint& point : cloud) {
     const double t_s = point.t_rel_end_s;
     if (!have_cache || t_s != cached_t_s) {
       if (have_cache && t_s < cached_t_s) seg = 0;  // unsorted input: search again from the start
       seg = segment_for(segments, t_s, seg);
-      // p_L' = T_LB * T_end_body(t) * T_BL * p_L
-      const Eigen::Isometry3d T_end_lidar_t =
-          T_lidar_body * evaluate(segments[seg], t_s) * T_body_lidar;
-      R_cached = T_end_lidar_t.linear().cast<float>();
-      t_cached = T_end_lidar_t.translation().cast<float>();
+      const double a = (t_s - segments[seg].t0_s) * segments[seg].inv_dt_per_s;
+      E = RotationIncrement(a * segments[seg].phi_rad);
+      t_m = frames[seg].c_m + a * frames[seg].d_m;
       cached_t_s = t_s;
       have_cache = true;
     }
-    point.p_lidar = R_cached * point.p_lidar + t_cached;
+    const Eigen::Vector3d q_m = T_body_lidar * point.p_lidar.cast<double>();
+    point.p_lidar = (frames[seg].M * E.apply(q_m) + t_m).cast<float>();
   }
 }
 

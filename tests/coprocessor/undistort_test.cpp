@@ -102,6 +102,58 @@ TEST(Undistort, EqualsPerPointInterpolationThroughTheExtrinsic) {
   }
 }
 
+TEST(RotationIncrement, EqualsSo3ExpWithinAMicrometreAt100m) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  double worst_m = 0.0;
+  for (int i = 0; i < 20000; ++i) {
+    const Eigen::Vector3d axis = Eigen::Vector3d(unit(rng), unit(rng), unit(rng)).normalized();
+    // Mostly the small angles of one motion segment, on both sides of the series switch, plus
+    // large ones (extrapolated segments).
+    const double angle_rad =
+        i % 4 == 3 ? 3.0 * std::abs(unit(rng)) : 0.4 * std::pow(std::abs(unit(rng)), 3.0);
+    const Eigen::Vector3d w = angle_rad * axis;
+    const Eigen::Vector3d v =
+        100.0 * Eigen::Vector3d(unit(rng), unit(rng), unit(rng)).normalized();  // 100 m
+    const Eigen::Vector3d exact = common::so3_exp(w) * v;
+    worst_m = std::max(worst_m, (RotationIncrement(w).apply(v) - exact).norm());
+  }
+  EXPECT_LT(worst_m, 1e-9);  // double rounding: the series truncation is < 3e-15 rad
+  EXPECT_EQ(RotationIncrement(Eigen::Vector3d::Zero()).apply(Eigen::Vector3d(1, 2, 3)),
+            Eigen::Vector3d(1, 2, 3));
+}
+
+TEST(Undistort, PointsAt100mEqualTheDoubleReferenceToFloatRounding) {
+  IntraScanMotion motion;
+  for (int i = 0; i <= 40; ++i) {
+    const double t = -0.1 + 0.0025 * i;
+    motion.push_back({t, common::make_pose(common::so3_exp(Eigen::Vector3d(0.3, -0.2, 3.9) * t),
+                                           Eigen::Vector3d(8.0, 0.5, 0.2) * t)});
+  }
+  const Eigen::Isometry3d T_body_lidar = common::make_pose(
+      common::so3_exp(Eigen::Vector3d(3.1, 0.01, -0.02)), Eigen::Vector3d(-0.06, -0.013, -0.02));
+  std::mt19937 rng(2);
+  std::uniform_real_distribution<float> unit(-1.f, 1.f), time(-0.1f, 0.f);
+  TimedCloud cloud(20000);
+  for (TimedPoint& p : cloud) {
+    p.p_lidar = 100.f * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)).normalized();
+    p.t_rel_end_s = time(rng);
+  }
+  std::sort(cloud.begin(), cloud.end(),
+            [](const auto& a, const auto& b) { return a.t_rel_end_s < b.t_rel_end_s; });
+  TimedCloud out = cloud;
+  undistort(out, motion, T_body_lidar);
+  double worst_m = 0.0;
+  for (size_t i = 0; i < out.size(); ++i) {
+    const Eigen::Vector3d expected = T_body_lidar.inverse() *
+                                     interpolate_motion(motion, cloud[i].t_rel_end_s) *
+                                     T_body_lidar * cloud[i].p_lidar.cast<double>();
+    worst_m = std::max(worst_m, (out[i].p_lidar.cast<double>() - expected).norm());
+  }
+  // Rounding the result to float costs up to half an ulp per axis (3.8e-6 m at 64..128 m).
+  EXPECT_LT(worst_m, 7e-6);
+}
+
 /// The point-to-surface distance of world points against the static scene: each point's ray is
 /// re-cast from the sensor position at scan end, and the distance is measured along the normal
 /// of the surface it hits (points whose ray finds nothing are left out).
