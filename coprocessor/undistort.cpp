@@ -90,12 +90,17 @@ void undistort(TimedCloud& cloud, const IntraScanMotion& motion,
     frames[i].d_m = R_lidar_body * segments[i].dp_m;
   }
   size_t seg = 0;
-  // Points of one firing (an Ouster column) share their time: the rotation is computed once.
+  // Points of one firing (an Ouster column) share their time: for a run of them the whole
+  // transform is composed once and applied in float; a lone point time (a Livox point) applies
+  // the factors directly, which is cheaper than composing them.
   double cached_t_s = 0.0;
-  bool have_cache = false;
+  bool have_cache = false, composed = false;
   RotationIncrement E;
   Eigen::Vector3d t_m = Eigen::Vector3d::Zero();
-  for (TimedPoint& point : cloud) {
+  Eigen::Matrix3f R_run = Eigen::Matrix3f::Identity();
+  Eigen::Vector3f t_run = Eigen::Vector3f::Zero();
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    TimedPoint& point = cloud[i];
     const double t_s = point.t_rel_end_s;
     if (!have_cache || t_s != cached_t_s) {
       if (have_cache && t_s < cached_t_s) seg = 0;  // unsorted input: search again from the start
@@ -105,9 +110,21 @@ void undistort(TimedCloud& cloud, const IntraScanMotion& motion,
       t_m = frames[seg].c_m + a * frames[seg].d_m;
       cached_t_s = t_s;
       have_cache = true;
+      composed = i + 1 < cloud.size() && cloud[i + 1].t_rel_end_s == point.t_rel_end_s;
+      if (composed) {
+        Eigen::Matrix3d R;
+        for (int c = 0; c < 3; ++c)
+          R.col(c) = frames[seg].M * E.apply(T_body_lidar.linear().col(c));
+        R_run = R.cast<float>();
+        t_run = (frames[seg].M * E.apply(T_body_lidar.translation()) + t_m).cast<float>();
+      }
     }
-    const Eigen::Vector3d q_m = T_body_lidar * point.p_lidar.cast<double>();
-    point.p_lidar = (frames[seg].M * E.apply(q_m) + t_m).cast<float>();
+    if (composed) {
+      point.p_lidar = R_run * point.p_lidar + t_run;
+    } else {
+      const Eigen::Vector3d q_m = T_body_lidar * point.p_lidar.cast<double>();
+      point.p_lidar = (frames[seg].M * E.apply(q_m) + t_m).cast<float>();
+    }
   }
 }
 

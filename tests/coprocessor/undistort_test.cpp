@@ -133,25 +133,32 @@ TEST(Undistort, PointsAt100mEqualTheDoubleReferenceToFloatRounding) {
   const Eigen::Isometry3d T_body_lidar = common::make_pose(
       common::so3_exp(Eigen::Vector3d(3.1, 0.01, -0.02)), Eigen::Vector3d(-0.06, -0.013, -0.02));
   std::mt19937 rng(2);
-  std::uniform_real_distribution<float> unit(-1.f, 1.f), time(-0.1f, 0.f);
-  TimedCloud cloud(20000);
-  for (TimedPoint& p : cloud) {
-    p.p_lidar = 100.f * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)).normalized();
-    p.t_rel_end_s = time(rng);
-  }
-  std::sort(cloud.begin(), cloud.end(),
-            [](const auto& a, const auto& b) { return a.t_rel_end_s < b.t_rel_end_s; });
-  TimedCloud out = cloud;
-  undistort(out, motion, T_body_lidar);
-  double worst_m = 0.0;
-  for (size_t i = 0; i < out.size(); ++i) {
-    const Eigen::Vector3d expected = T_body_lidar.inverse() *
-                                     interpolate_motion(motion, cloud[i].t_rel_end_s) *
-                                     T_body_lidar * cloud[i].p_lidar.cast<double>();
-    worst_m = std::max(worst_m, (out[i].p_lidar.cast<double>() - expected).norm());
+  std::uniform_real_distribution<float> unit(-1.f, 1.f);
+  const auto worst_error_m = [&](const TimedCloud& cloud) {
+    TimedCloud out = cloud;
+    undistort(out, motion, T_body_lidar);
+    double worst_m = 0.0;
+    for (size_t i = 0; i < out.size(); ++i) {
+      const Eigen::Vector3d expected = T_body_lidar.inverse() *
+                                       interpolate_motion(motion, cloud[i].t_rel_end_s) *
+                                       T_body_lidar * cloud[i].p_lidar.cast<double>();
+      worst_m = std::max(worst_m, (out[i].p_lidar.cast<double>() - expected).norm());
+    }
+    return worst_m;
+  };
+  // Livox-like: every point time distinct (10 us apart).
+  TimedCloud lone(10000);
+  for (size_t i = 0; i < lone.size(); ++i) {
+    lone[i].p_lidar = 100.f * Eigen::Vector3f(unit(rng), unit(rng), unit(rng)).normalized();
+    lone[i].t_rel_end_s = -0.1f + 1e-5f * static_cast<float>(i);
   }
   // Rounding the result to float costs up to half an ulp per axis (3.8e-6 m at 64..128 m).
-  EXPECT_LT(worst_m, 7e-6);
+  EXPECT_LT(worst_error_m(lone), 7e-6);
+  // Ouster-like: columns of 16 points sharing a time, transformed by one composed float
+  // transform (its rounding adds about as much again).
+  TimedCloud columns = lone;
+  for (size_t i = 0; i < columns.size(); ++i) columns[i].t_rel_end_s = lone[i - i % 16].t_rel_end_s;
+  EXPECT_LT(worst_error_m(columns), 2e-5);
 }
 
 /// The point-to-surface distance of world points against the static scene: each point's ray is
