@@ -26,7 +26,7 @@ imu:
 preprocess:
   blind_m: 0.5
   det_range_m: 100.0
-  point_filter_num: 1
+  point_filter_num: 3      # keep every 3rd return (FAST-LIO's Livox launch files)
 mapping:
   scan_voxel_m: 0.2
   map_voxel_m: 0.2

@@ -28,7 +28,7 @@ imu:
 preprocess:
   blind_m: 0.5
   det_range_m: 150.0
-  point_filter_num: 4      # keep every 4th return
+  point_filter_num: 4      # keep every 4th return (FAST-LIO's Ouster launch files)
 mapping:
   scan_voxel_m: 0.4        # scan downsampling leaf
   map_voxel_m: 0.4         # map insertion box
