@@ -1,10 +1,11 @@
+#include "common/geometry.hpp"
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
 #include <random>
 
-#include "common/geometry.hpp"
 #include "common/sensor_data.hpp"
 
 namespace qlio::common {
@@ -26,7 +27,8 @@ TEST(Geometry, ExpMatchesEigenAngleAxisAndLogInverts) {
     EXPECT_NEAR((so3_log(so3_exp(w)) - w).norm(), 0.0, 1e-9);
     EXPECT_NEAR(rotation_angle(so3_exp(w)), w.norm(), 1e-9);
   }
-  EXPECT_NEAR((so3_exp(Eigen::Vector3d(1e-10, 0, 0)) - Eigen::Matrix3d::Identity()).norm(), 0, 1e-9);
+  EXPECT_NEAR((so3_exp(Eigen::Vector3d(1e-10, 0, 0)) - Eigen::Matrix3d::Identity()).norm(), 0,
+              1e-9);
 }
 
 TEST(Geometry, RightJacobianMatchesFiniteDifference) {
