@@ -212,9 +212,10 @@ long peak_rss_kib() {
 void print_summary(const nlohmann::json& j) {
   std::cout << fmt::format("qlio run ({}): {}\n", j["mode"].get<std::string>(),
                            j["source"].get<std::string>());
-  std::cout << fmt::format("  scans          {} processed ({} before IMU init){}\n",
-                           j["scans"].get<int64_t>(), j["scans_before_init"].get<int64_t>(),
-                           j["diverged"].get<bool>() ? "  DIVERGED" : "");
+  std::cout << fmt::format(
+      "  scans          {} processed ({} before IMU init, {} out of order){}\n",
+      j["scans"].get<int64_t>(), j["scans_before_init"].get<int64_t>(),
+      j["scans_late"].get<int64_t>(), j["diverged"].get<bool>() ? "  DIVERGED" : "");
   std::cout << fmt::format("  points/scan    {:.0f} in, {:.0f} downsampled, {:.0f} used\n",
                            j["points_in_mean"].get<double>(),
                            j["points_downsampled_mean"].get<double>(),
@@ -289,6 +290,7 @@ void run(const RunOptions& o) {
       {"profile", profile.dataset.name},
       {"scans", reports.size()},
       {"scans_before_init", odometry.scans_before_init()},
+      {"scans_late", odometry.scans_late()},
       {"diverged", has_diverged},
       {"threads", profile.central.association.threads},
       {"points_in_mean", mean_of(reports, &pipeline::ScanReport::points_in)},

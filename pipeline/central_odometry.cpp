@@ -55,6 +55,8 @@ std::vector<ScanReport> CentralOdometry::drain(bool flush) {
     if (imu_queue_.empty() && !flush) return reports;
     if (!estimator_.initialized()) {
       ++scans_before_init_;
+    } else if (scan.end < estimator_.stamp()) {
+      ++scans_late_;  // the filter is already past this sweep's end: it cannot be fused
     } else {
       reports.push_back(process_scan(scan, imu_queue_.empty() ? nullptr : &imu_queue_.front()));
     }

@@ -75,6 +75,8 @@ class CentralOdometry {
   const coprocessor::LocalMap& map() const { return map_; }
   /// Scans dropped because they arrived before the IMU initialization finished.
   int64_t scans_before_init() const { return scans_before_init_; }
+  /// Scans dropped because they ended before the filter's current time (out of order input).
+  int64_t scans_late() const { return scans_late_; }
 
  private:
   std::vector<ScanReport> drain(bool flush);
@@ -91,6 +93,7 @@ class CentralOdometry {
   std::deque<common::ImuSample> imu_queue_;
   std::deque<common::LidarScan> scan_queue_;
   int64_t scans_before_init_ = 0;
+  int64_t scans_late_ = 0;
   std::size_t last_match_count_ = 0;
   double association_s_ = 0.0;  ///< accumulated inside the update's measurement model
 };

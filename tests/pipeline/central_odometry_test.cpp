@@ -37,6 +37,42 @@ RunResult run_simulated(const std::string& profile_name, const std::string& sequ
   return run;
 }
 
+common::ImuSample resting_imu(double t_s) {
+  return {common::Stamp::from_sec(t_s), {0.0, 0.0, -9.81}, {0.0, 0.0, 0.0}};
+}
+
+common::LidarScan empty_scan(double start_s, double end_s) {
+  common::LidarScan scan;
+  scan.start = common::Stamp::from_sec(start_s);
+  scan.end = common::Stamp::from_sec(end_s);
+  return scan;
+}
+
+// Scans before the IMU initialized are dropped and counted; a scan completes only once an IMU
+// sample at or after its end arrived; a scan older than the filter's time is dropped as late.
+TEST(CentralOdometry, ScanBookkeepingFollowsTheImu) {
+  CentralOdometry odometry(CentralConfig{});
+  EXPECT_TRUE(odometry.add(empty_scan(99.9, 100.0)).empty());
+  EXPECT_TRUE(odometry.add(resting_imu(100.0)).empty());  // the init needs 20 samples
+  EXPECT_EQ(odometry.scans_before_init(), 0);  // still waiting for an IMU sample past its end
+  EXPECT_TRUE(odometry.add(resting_imu(100.0025)).empty());
+  EXPECT_EQ(odometry.scans_before_init(), 1);
+  for (int i = 2; i < 40; ++i) EXPECT_TRUE(odometry.add(resting_imu(100.0 + 0.0025 * i)).empty());
+  ASSERT_TRUE(odometry.estimator().initialized());
+  EXPECT_TRUE(odometry.add(empty_scan(100.0, 100.1)).empty());  // waits for IMU past 100.1
+  std::vector<ScanReport> reports;
+  for (int i = 40; i < 44 && reports.empty(); ++i)
+    reports = odometry.add(resting_imu(100.0 + 0.0025 * i));
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].pose.stamp, common::Stamp::from_sec(100.1));
+  EXPECT_TRUE(odometry.add(resting_imu(100.2)).empty());
+  EXPECT_TRUE(odometry.add(empty_scan(100.0, 100.15)).empty());
+  EXPECT_TRUE(odometry.add(resting_imu(100.21)).empty());
+  EXPECT_EQ(odometry.scans_late(), 1);
+  // At rest the pose stays put.
+  EXPECT_LT(odometry.estimator().belief().x.p_world_m.norm(), 1e-9);
+}
+
 class CentralOdometrySim : public ::testing::TestWithParam<std::string> {};
 
 // End to end on 10 s of simulated day02 (1 s static, then accelerating to cruise speed) with
