@@ -243,55 +243,64 @@ void print_summary(const nlohmann::json& j) {
   std::cout << fmt::format("  output         {}\n", j["out_dir"].get<std::string>());
 }
 
-void run(const RunOptions& o) {
-  pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
-  if (o.threads > 0) profile.central.association.threads = o.threads;
-  const std::filesystem::path out(o.out_dir);
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", out.string(), ec.message()));
-
-  Input input = open_input(o, profile);
-  const auto t_start = Clock::now();
-  pipeline::CentralOdometry odometry(profile.central, [] {
-    return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
-  });
-
-  std::ofstream scans_csv(out / "scans.csv");
-  scans_csv << kScanCsvHeader;
+/// Runs the source through the odometry. A read error in the middle of the stream ends the run
+/// but keeps what was estimated: it is returned as `error` and reported after the outputs exist.
+struct RunResult {
   std::vector<pipeline::ScanReport> reports;
   common::Trajectory estimate;
-  Progress progress(input.duration_s, o.quiet);
+  bool diverged = false;
+  std::string error;
+  double wall_s = 0.0;
+};
+
+RunResult run_odometry(Input& input, pipeline::CentralOdometry& odometry, std::ostream& scans_csv,
+                       bool quiet) {
+  RunResult run;
+  const auto t_start = Clock::now();
+  Progress progress(input.duration_s, quiet);
   std::optional<common::Stamp> first_stamp;
-  bool has_diverged = false;
   auto consume = [&](std::vector<pipeline::ScanReport> batch) {
     for (auto& r : batch) {
+      if (diverged(odometry.estimator().belief().x) || !r.pose.T_world_body.matrix().allFinite()) {
+        run.diverged = true;  // the diverged pose is not written as an estimate
+        break;
+      }
       write_scan_row(scans_csv, r);
-      estimate.push_back(r.pose);
-      reports.push_back(std::move(r));
+      run.estimate.push_back(r.pose);
+      run.reports.push_back(std::move(r));
     }
-    if (diverged(odometry.estimator().belief().x)) has_diverged = true;
   };
-  while (!has_diverged) {
-    auto event = input.source->next();
-    if (!event) break;
-    const common::Stamp at = common::available_at(*event);
-    if (!first_stamp) first_stamp = at;
-    consume(odometry.add(*event));
-    progress.update(at.sec_since(*first_stamp), static_cast<int64_t>(reports.size()));
+  try {
+    while (!run.diverged) {
+      auto event = input.source->next();
+      if (!event) break;
+      const common::Stamp at = common::available_at(*event);
+      if (!first_stamp) first_stamp = at;
+      consume(odometry.add(*event));
+      progress.update(at.sec_since(*first_stamp), static_cast<int64_t>(run.reports.size()));
+    }
+    if (!run.diverged) consume(odometry.finish());
+  } catch (const common::InputError& e) {
+    run.error = e.what();
   }
-  if (!has_diverged) consume(odometry.finish());
-  const double wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();
-  dataset::write_tum(out / "trajectory.tum", estimate);
+  run.wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();
+  return run;
+}
 
-  nlohmann::json summary = {
+nlohmann::json summary_json(const RunOptions& o, const Input& input,
+                            const pipeline::LioProfile& profile,
+                            const pipeline::CentralOdometry& odometry, const RunResult& run,
+                            const std::filesystem::path& out) {
+  const auto& reports = run.reports;
+  return {
       {"mode", o.mode},
       {"source", input.description},
       {"profile", profile.dataset.name},
       {"scans", reports.size()},
       {"scans_before_init", odometry.scans_before_init()},
       {"scans_late", odometry.scans_late()},
-      {"diverged", has_diverged},
+      {"diverged", run.diverged},
+      {"error", run.error},
       {"threads", profile.central.association.threads},
       {"points_in_mean", mean_of(reports, &pipeline::ScanReport::points_in)},
       {"points_preprocessed_mean", mean_of(reports, &pipeline::ScanReport::points_preprocessed)},
@@ -302,21 +311,63 @@ void run(const RunOptions& o) {
       {"map_bytes", odometry.map().memory_bytes()},
       {"stages", stage_json(reports)},
       {"final_state", final_state_json(odometry.estimator().belief().x)},
-      {"wall_s", wall_s},
+      {"wall_s", run.wall_s},
       {"peak_rss_kib", peak_rss_kib()},
       {"out_dir", out.string()},
   };
-  if (const auto gt = load_ground_truth(o, input)) {
+}
+
+std::ofstream open_output(const std::filesystem::path& path) {
+  std::ofstream stream(path);
+  if (!stream) throw common::InputError(fmt::format("cannot write {}", path.string()));
+  return stream;
+}
+
+void run(const RunOptions& o) {
+  pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
+  if (o.threads > 0) profile.central.association.threads = o.threads;
+  if (!o.gt_path.empty() && o.source.rfind("sim:", 0) == 0) {
+    throw common::InputError("--gt applies to bag sources; a sim: source has its own ground truth");
+  }
+  Input input = open_input(o, profile);
+  // Read the ground truth first, so that a bad file fails before a long run, not after it.
+  const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
+  const std::filesystem::path out(o.out_dir);
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", out.string(), ec.message()));
+
+  pipeline::CentralOdometry odometry(profile.central, [] {
+    return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
+  });
+  std::ofstream scans_csv = open_output(out / "scans.csv");
+  scans_csv << kScanCsvHeader;
+  const RunResult result = run_odometry(input, odometry, scans_csv, o.quiet);
+  scans_csv.close();
+  if (!scans_csv)
+    throw common::InputError(fmt::format("writing {} failed", (out / "scans.csv").string()));
+  dataset::write_tum(out / "trajectory.tum", result.estimate);
+
+  nlohmann::json summary = summary_json(o, input, profile, odometry, result, out);
+  if (gt) {
     if (input.sim) dataset::write_tum(out / "groundtruth.tum", *gt);
-    if (estimate.size() >= dataset::min_matched_poses(dataset::Alignment::kSe3)) {
-      summary["accuracy"] = accuracy_json(*gt, estimate);
+    try {
+      if (result.estimate.size() >= dataset::min_matched_poses(dataset::Alignment::kSe3)) {
+        summary["accuracy"] = accuracy_json(*gt, result.estimate);
+      }
+    } catch (const common::InputError& e) {
+      summary["accuracy_error"] = e.what();
     }
   }
-  std::ofstream(out / "summary.json") << summary.dump(2) << "\n";
+  open_output(out / "summary.json") << summary.dump(2) << "\n";
   if (o.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
     print_summary(summary);
+  }
+  if (!result.error.empty()) {
+    throw common::InputError(fmt::format("{} (stopped after {} scans; outputs in {})", result.error,
+                                         result.reports.size(), out.string()));
   }
   if (!odometry.estimator().initialized()) {
     throw common::InputError(fmt::format(
@@ -327,9 +378,14 @@ void run(const RunOptions& o) {
         profile.central.estimator.init.max_gyro_norm_radps,
         profile.central.estimator.init.max_acc_deviation_mps2, odometry.scans_before_init()));
   }
-  if (has_diverged) {
+  if (summary.contains("accuracy_error")) {
+    throw common::InputError(fmt::format("ground truth {}: {} (outputs in {})", o.gt_path,
+                                         summary["accuracy_error"].get<std::string>(),
+                                         out.string()));
+  }
+  if (result.diverged) {
     throw common::InputError(fmt::format("the estimate diverged after {} scans (outputs in {})",
-                                         reports.size(), out.string()));
+                                         result.reports.size(), out.string()));
   }
 }
 

@@ -1,6 +1,7 @@
 #include "host/iterated_update.hpp"
 
 #include <Eigen/Cholesky>
+#include <optional>
 
 #include "common/geometry.hpp"
 
@@ -45,36 +46,46 @@ UpdateResult iterated_update(Belief& belief, const MeasurementModel& model,
   const NavState x_prop = belief.x;
   const StateMatrix P_inv = belief.P.ldlt().solve(StateMatrix::Identity());
   NavState x = x_prop;
+  std::optional<StateMatrix> last_posterior;  ///< of the last step taken, at its start
+  StateVector last_step = StateVector::Zero();
+  // FAST-LIO2 counts its iterations from -1: max_iteration allows max_iteration + 1
+  // linearizations, with the re-search forced on the last one if nothing converged before.
+  const int last = config.max_iterations;
   bool converged = true;  // the first iteration always searches
   int converged_count = 0;
-  for (int i = 0; i < config.max_iterations; ++i) {
+  auto finish = [&] {
+    belief.P = reanchor(*last_posterior, last_step);
+    belief.x = x;
+    result.converged = converged_count > 0;
+    result.applied = true;
+    return result;
+  };
+  for (int i = 0; i <= last; ++i) {
     const PoseInformation info = model(x, converged);
     result.searches += converged ? 1 : 0;
     result.iterations = i + 1;
+    if (info.count == 0) {
+      // Nothing to fuse here (e.g. a re-search that gated every point away): keep what the
+      // earlier iterations reached, or leave the belief untouched if there were none.
+      return last_posterior ? finish() : result;
+    }
     result.measurements = info.count;
-    if (info.count == 0) return result;
 
     const StateVector dx_prior = boxminus(x, x_prop);
     const StateMatrix J = manifold_jacobian(dx_prior);
-    const StateMatrix prior_info = J.transpose() * P_inv * J;
-    StateMatrix A = prior_info;
+    StateMatrix A = J.transpose() * P_inv * J;
     A.topLeftCorner<6, 6>() += info.HtH;
     StateVector b = -(J.transpose() * (P_inv * dx_prior));
     b.head<6>() -= info.Htr;
     const Eigen::LDLT<StateMatrix> ldlt(A);
-    const StateVector step = ldlt.solve(b);
-    x = boxplus(x, step);
+    last_step = ldlt.solve(b);
+    last_posterior = ldlt.solve(StateMatrix::Identity());
+    x = boxplus(x, last_step);
 
-    converged = (step.array().abs() < config.convergence_eps).all();
+    converged = (last_step.array().abs() < config.convergence_eps).all();
     if (converged) ++converged_count;
-    if (converged_count == 0 && i == config.max_iterations - 2) converged = true;
-    if (converged_count > 1 || i == config.max_iterations - 1) {
-      belief.P = reanchor(ldlt.solve(StateMatrix::Identity()), step);
-      belief.x = x;
-      result.converged = converged_count > 0;
-      result.applied = true;
-      return result;
-    }
+    if (converged_count == 0 && i == last - 1) converged = true;
+    if (converged_count > 1 || i == last) return finish();
   }
   return result;
 }

@@ -28,7 +28,9 @@ struct PoseInformation {
 using MeasurementModel = std::function<PoseInformation(const NavState& x, bool search)>;
 
 struct IteratedUpdateConfig {
-  int max_iterations = 3;         ///< the paper's max_iteration
+  /// The paper's max_iteration, with FAST-LIO2's meaning: up to max_iterations + 1
+  /// linearizations (its loop runs from -1).
+  int max_iterations = 3;
   double convergence_eps = 1e-3;  ///< converged when every |dx_i| is below this
 };
 
@@ -36,8 +38,10 @@ struct UpdateResult {
   int iterations = 0;
   int searches = 0;
   bool converged = false;
-  int measurements = 0;  ///< in the last linearization
-  bool applied = false;  ///< false when the model yielded no measurement (belief unchanged)
+  int measurements = 0;  ///< in the last linearization that had any
+  /// False when the first linearization had no measurement (belief unchanged). A later empty one
+  /// ends the update at the state the earlier iterations reached.
+  bool applied = false;
 };
 
 /// The iterated error-state Kalman update (FAST-LIO2 Sec. IV-C) in information form. Iteration j

@@ -1,5 +1,7 @@
 #include "pipeline/central_odometry.hpp"
 
+#include <algorithm>
+
 #include "coprocessor/undistort.hpp"
 #include "coprocessor/voxel_downsample.hpp"
 
@@ -67,14 +69,15 @@ std::vector<ScanReport> CentralOdometry::drain(bool flush) {
 coprocessor::IntraScanMotion CentralOdometry::intra_scan_motion(
     const common::LidarScan& scan) const {
   const auto& history = estimator_.history();
-  const Eigen::Isometry3d T_world_end = history.newest().T_world_body;
-  const Eigen::Isometry3d T_end_world = T_world_end.inverse();
-  // One sample before the sweep start (if known) so that every point is bracketed.
-  const common::Stamp from = history.pose_at(scan.start) ? scan.start : history.oldest().stamp;
+  const Eigen::Isometry3d T_end_world = history.newest().T_world_body.inverse();
+  // The poses before the last update are predictions the update has since corrected: start at
+  // the later of the sweep start and that update (earlier points extrapolate the first segment).
+  common::Stamp from = std::max(scan.start, history.oldest().stamp);
+  if (last_update_) from = std::max(from, *last_update_);
   coprocessor::IntraScanMotion motion;
   const auto poses = history.between(from, scan.end);
-  if (const auto before = history.pose_at(scan.start); before && poses.front().stamp > scan.start) {
-    motion.push_back({scan.start.sec_since(scan.end), T_end_world * *before});
+  if (const auto at_from = history.pose_at(from); at_from && poses.front().stamp > from) {
+    motion.push_back({from.sec_since(scan.end), T_end_world * *at_from});
   }
   for (const auto& pose : poses) {
     motion.push_back({pose.stamp.sec_since(scan.end), T_end_world * pose.T_world_body});
@@ -101,6 +104,7 @@ ScanReport CentralOdometry::process_scan(const common::LidarScan& scan,
     estimator_.propagate_to(scan.end);
   }
   report.points_in = scan.points.size();
+  const double t_propagated = now();
 
   coprocessor::TimedCloud cloud = coprocessor::preprocess(scan, config_.preprocess);
   report.points_preprocessed = cloud.size();
@@ -113,7 +117,7 @@ ScanReport CentralOdometry::process_scan(const common::LidarScan& scan,
   for (const auto& point : down) p_lidar.push_back(point.p_lidar);
   report.points_downsampled = p_lidar.size();
   const double t_down = now();
-  report.times.preprocess_ms = 1e3 * (t_pre - t_start);
+  report.times.preprocess_ms = 1e3 * (t_pre - t_propagated);
   report.times.undistort_ms = 1e3 * (t_undistort - t_pre);
   report.times.downsample_ms = 1e3 * (t_down - t_undistort);
 
@@ -152,6 +156,7 @@ ScanReport CentralOdometry::process_scan(const common::LidarScan& scan,
   report.times.total_ms = 1e3 * (t_end - t_start);
   report.map_points = map_.point_count();
   report.pose = {estimator_.stamp(), estimator_.belief().x.T_world_body()};
+  last_update_ = estimator_.stamp();
   return report;
 }
 

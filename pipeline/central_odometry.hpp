@@ -25,7 +25,6 @@ struct CentralConfig {
   double laser_point_var_m2 = 0.001;  ///< point-to-plane measurement variance (LASER_POINT_COV)
   /// LiDAR -> body (IMU) extrinsic, fixed: p_body = T_body_lidar * p_lidar.
   Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
-  /// Spacing of the intra-scan pose samples handed to the undistortion: every IMU step.
 };
 
 /// Wall time per stage of one scan [ms], measured with the clock the driver supplies.
@@ -60,13 +59,15 @@ host::PoseInformation linearize_point_to_plane(coprocessor::PlaneAssociator& ass
 using StageClock = std::function<double()>;
 
 /// FAST-LIO2 run in one process: the host estimator and the co-processor front end composed,
-/// re-associating inside the iterated update. Sans-IO: feed events in availability order.
+/// re-associating inside the iterated update. Sans-IO: feed events in availability order (by
+/// common::available_at, IMU first on ties, as SimSource and BagSource deliver them). A scan that
+/// arrives after an IMU sample past its end was already consumed is dropped as late.
 class CentralOdometry {
  public:
   explicit CentralOdometry(const CentralConfig& config, StageClock clock = {});
 
   /// Feeds one event; returns the reports of the scans it completed (a scan completes when an IMU
-  /// sample at or after its end has arrived).
+  /// sample after its end has arrived).
   std::vector<ScanReport> add(const common::SensorEvent& event);
   /// Completes the scans still waiting, propagating with the last input held.
   std::vector<ScanReport> finish();
@@ -94,6 +95,7 @@ class CentralOdometry {
   std::deque<common::LidarScan> scan_queue_;
   int64_t scans_before_init_ = 0;
   int64_t scans_late_ = 0;
+  std::optional<common::Stamp> last_update_;  ///< the last scan end the filter updated at
   std::size_t last_match_count_ = 0;
   double association_s_ = 0.0;  ///< accumulated inside the update's measurement model
 };

@@ -97,6 +97,28 @@ TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
   EXPECT_NE(run.err.find("profile 'nope'"), std::string::npos) << run.err;
   run = run_qlio({"run", "--mode", "split", "--out", out});
   EXPECT_NE(run.code, 0);
+  EXPECT_NE(run.err.find("split"), std::string::npos) << run.err;
+  run = run_qlio({"run", "--source", "sim:day02", "--gt", "gt.tum", "--out", out});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("--gt applies to bag sources"), std::string::npos) << run.err;
+  EXPECT_FALSE(std::filesystem::exists(out)) << "nothing is written for a rejected command";
+}
+
+// A ground-truth file that cannot be read fails before the run starts (not after a long run).
+TEST(RunCommand, BadGroundTruthFailsBeforeRunning) {
+  TempDir dir;
+  const auto sim_dir = dir.path() / "sim";
+  ASSERT_EQ(run_qlio({"sim", "--sequence", "day02", "--sensor", "livox", "--duration", "1", "--out",
+                      sim_dir.string()})
+                .code,
+            0);
+  const auto out = dir.path() / "run";
+  const CliRun run =
+      run_qlio({"run", "--source", "bag:" + (sim_dir / "day02.bag").string(), "--profile",
+                "mcd-livox", "--gt", (dir.path() / "none.tum").string(), "--out", out.string()});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("none.tum"), std::string::npos) << run.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "scans.csv"));
 }
 
 // Data that never rests (here: a zero turn-rate limit no real gyro meets) cannot start the filter:

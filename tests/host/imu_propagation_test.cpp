@@ -141,5 +141,36 @@ TEST(ImuPropagation, NoiseFreeImuTracksGroundTruth) {
   EXPECT_LT(max_rot_err_deg, 0.01);
 }
 
+// Stopping at a scan end between two samples and going on loses nothing: with a constant input
+// the state after the split equals the state after one unsplit step.
+TEST(Estimator, PropagateToBetweenSamplesSplitsTheStepExactly) {
+  EstimatorConfig config;
+  config.init.min_samples = 2;
+  auto resting = [](double t) {
+    return common::ImuSample{common::Stamp::from_sec(t), {0.0, 0.0, -9.81}, {0.0, 0.0, 0.0}};
+  };
+  auto accelerating = [](double t) {
+    return common::ImuSample{common::Stamp::from_sec(t), {1.5, -0.5, -9.81}, {0.0, 0.0, 0.0}};
+  };
+  Estimator unsplit(config), split(config);
+  for (double t : {10.0, 10.0025}) {
+    unsplit.add_imu(resting(t));
+    split.add_imu(resting(t));
+  }
+  // Accelerating from here on; both see the same samples, one also stops at a scan end.
+  for (Estimator* e : {&unsplit, &split}) e->add_imu(accelerating(10.005));
+  split.propagate_to(common::Stamp::from_sec(10.0061), accelerating(10.0075));
+  EXPECT_EQ(split.stamp(), common::Stamp::from_sec(10.0061));
+  unsplit.add_imu(accelerating(10.0075));
+  split.add_imu(accelerating(10.0075));
+  const NavState& a = unsplit.belief().x;
+  const NavState& b = split.belief().x;
+  EXPECT_LT((a.p_world_m - b.p_world_m).norm(), 1e-12);
+  EXPECT_LT((a.v_world_mps - b.v_world_mps).norm(), 1e-12);
+  EXPECT_GT(a.v_world_mps.norm(), 1e-3);  // it did accelerate
+  // The split left a pose at the scan end in the history, between the two samples' poses.
+  ASSERT_TRUE(split.history().pose_at(common::Stamp::from_sec(10.0061)));
+}
+
 }  // namespace
 }  // namespace qlio::host
