@@ -142,6 +142,15 @@ TEST(IteratedUpdate, NoMeasurementsLeavesBeliefUnchanged) {
   EXPECT_EQ(post.P, prior.P);
 }
 
+/// One direct measurement of the x position: r = x - target.
+PoseInformation x_position_measurement(const NavState& x, double target, double var) {
+  PoseInformation info;
+  PoseJacobian H = PoseJacobian::Zero();
+  H(0, 0) = 1.0;
+  info.add(H, x.p_world_m.x() - target, var);
+  return info;
+}
+
 // FAST-LIO2's schedule: search on the first iteration, after converged ones, and forced on the
 // second-to-last; stop after two converged iterations.
 TEST(IteratedUpdate, SearchScheduleFollowsFastLio) {
@@ -149,11 +158,7 @@ TEST(IteratedUpdate, SearchScheduleFollowsFastLio) {
   Belief b = prior_belief();
   const MeasurementModel model = [&](const NavState& x, bool search) {
     searches.push_back(search);
-    PoseInformation info;
-    PoseJacobian H = PoseJacobian::Zero();
-    H(0, 0) = 1.0;
-    info.add(H, x.p_world_m.x() - 3.0, 1e-2);  // prior at 1 m: a big first step
-    return info;
+    return x_position_measurement(x, 3.0, 1e-2);  // prior at 1 m: a big first step
   };
   IteratedUpdateConfig config;
   config.max_iterations = 4;
@@ -171,12 +176,8 @@ TEST(IteratedUpdate, NeverConvergingRunsMaxPlusOneIterationsWithAForcedLastSearc
   Belief b = prior_belief();
   const MeasurementModel model = [&](const NavState& x, bool search) {
     searches.push_back(search);
-    PoseInformation info;
-    PoseJacobian H = PoseJacobian::Zero();
-    H(0, 0) = 1.0;
     const double target = searches.size() % 2 ? 5.0 : -5.0;  // jumps every call
-    info.add(H, x.p_world_m.x() - target, 1e-2);
-    return info;
+    return x_position_measurement(x, target, 1e-2);
   };
   IteratedUpdateConfig config;
   config.max_iterations = 3;
@@ -193,12 +194,8 @@ TEST(IteratedUpdate, LaterEmptyLinearizationKeepsEarlierIterations) {
   const Belief prior = prior_belief();
   int calls = 0;
   const MeasurementModel model = [&](const NavState& x, bool) {
-    PoseInformation info;
-    if (++calls > 1) return info;
-    PoseJacobian H = PoseJacobian::Zero();
-    H(0, 0) = 1.0;
-    info.add(H, x.p_world_m.x() - 3.0, 1e-4);
-    return info;
+    if (++calls > 1) return PoseInformation{};
+    return x_position_measurement(x, 3.0, 1e-4);
   };
   Belief post = prior;
   const UpdateResult result = iterated_update(post, model, {});
