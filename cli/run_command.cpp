@@ -68,13 +68,10 @@ Input open_input(const RunOptions& o, const pipeline::LioProfile& profile) {
       throw common::InputError(fmt::format("--source sim:{}: unknown sequence (valid: {})", arg,
                                            fmt::join(names, ", ")));
     }
-    dataset::SimConfig c;
-    c.sequence = arg;
+    dataset::SimConfig c = dataset::sim_config_for(profile.dataset, arg);
     c.seed = o.seed;
-    c.lidar = profile.dataset.lidar;
     c.duration_s = o.duration_s;
-    c.ouster.columns = o.columns > 0 ? o.columns : static_cast<int>(profile.dataset.ouster_columns);
-    c.T_body_lidar = profile.dataset.T_body_lidar;
+    if (o.columns > 0) c.ouster.columns = o.columns;
     c.noise = o.noise;
     auto sim = std::make_unique<dataset::SimSource>(c);
     input.sim = sim.get();

@@ -138,17 +138,15 @@ class PipelinedBagWriter {
 };
 
 dataset::SimConfig make_sim_config(const SimOptions& o, const dataset::DatasetProfile& profile) {
-  dataset::SimConfig c;
-  c.sequence = o.sequence;
-  c.seed = o.seed;
-  c.lidar = o.sensor == "ouster" ? common::LidarKind::kOuster : common::LidarKind::kLivox;
-  if (profile.lidar != c.lidar) {
+  const auto lidar = o.sensor == "ouster" ? common::LidarKind::kOuster : common::LidarKind::kLivox;
+  if (profile.lidar != lidar) {
     throw common::InputError(fmt::format("profile '{}' is for a {} LiDAR, but --sensor is {}",
                                          profile.name, common::to_string(profile.lidar), o.sensor));
   }
+  dataset::SimConfig c = dataset::sim_config_for(profile, o.sequence);
+  c.seed = o.seed;
   c.duration_s = o.duration_s;
   c.ouster.columns = o.columns;
-  c.T_body_lidar = profile.T_body_lidar;
   c.noise = o.noise;
   return c;
 }

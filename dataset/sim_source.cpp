@@ -1,10 +1,20 @@
 #include "dataset/sim_source.hpp"
 
 #include <cmath>
+#include <utility>
 
 #include "common/error.hpp"
 
 namespace qlio::dataset {
+
+SimConfig sim_config_for(const DatasetProfile& profile, std::string sequence) {
+  SimConfig c;
+  c.sequence = std::move(sequence);
+  c.lidar = profile.lidar;
+  c.T_body_lidar = profile.T_body_lidar;
+  c.ouster.columns = static_cast<int>(profile.ouster_columns);
+  return c;
+}
 namespace {
 
 std::unique_ptr<LidarSimulator> make_lidar(const SimConfig& c, const Scene& scene,

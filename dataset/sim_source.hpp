@@ -6,6 +6,7 @@
 
 #include "common/geometry.hpp"
 #include "common/sensor_source.hpp"
+#include "dataset/profile.hpp"
 #include "dataset/sim_scene.hpp"
 #include "dataset/sim_sensors.hpp"
 #include "dataset/sim_trajectory.hpp"
@@ -26,6 +27,10 @@ struct SimConfig {
   SceneConfig scene;
   bool noise = true;  ///< false: exact IMU and exact ranges (for tests)
 };
+
+/// The simulation of `sequence` as the profile's sensor set-up records it: its LiDAR, extrinsic
+/// and Ouster columns; everything else at the SimConfig defaults.
+SimConfig sim_config_for(const DatasetProfile& profile, std::string sequence);
 
 /// A deterministic simulated sequence, streamed: IMU samples and LiDAR sweeps merged by the time
 /// they become available. Nothing is precomputed beyond the scene and the route parameter.

@@ -13,6 +13,13 @@ Eigen::Isometry3d interpolate_pose(const Eigen::Isometry3d& a, const Eigen::Isom
   return out;
 }
 
+std::deque<common::StampedPose>::const_iterator PoseHistory::first_not_before(
+    common::Stamp t) const {
+  return std::lower_bound(
+      poses_.begin(), poses_.end(), t,
+      [](const common::StampedPose& p, common::Stamp s) { return p.stamp < s; });
+}
+
 bool PoseHistory::add(const common::StampedPose& pose) {
   if (!poses_.empty()) {
     if (pose.stamp < poses_.back().stamp) return false;
@@ -49,8 +56,8 @@ std::optional<Eigen::Isometry3d> PoseHistory::relative_pose(common::Stamp t_a,
 
 std::vector<common::StampedPose> PoseHistory::between(common::Stamp t0, common::Stamp t1) const {
   std::vector<common::StampedPose> out;
-  for (const auto& p : poses_) {
-    if (p.stamp >= t0 && p.stamp <= t1) out.push_back(p);
+  for (auto it = first_not_before(t0); it != poses_.end() && it->stamp <= t1; ++it) {
+    out.push_back(*it);
   }
   return out;
 }

@@ -34,6 +34,9 @@ class PoseHistory {
   const common::StampedPose& oldest() const { return poses_.front(); }
 
  private:
+  /// The first entry with stamp >= t (end() if none).
+  std::deque<common::StampedPose>::const_iterator first_not_before(common::Stamp t) const;
+
   double window_s_;
   std::deque<common::StampedPose> poses_;
 };

@@ -80,27 +80,28 @@ TEST(RunCommand, BagSourceMatchesInProcessSimulation) {
   EXPECT_TRUE(read_json(dir.path() / "bag" / "summary.json").contains("accuracy"));
 }
 
+/// Runs `qlio run ARGS --out OUT` and expects exit code 2 with `needle` on stderr.
+void expect_input_error(std::vector<std::string> args, const std::string& out,
+                        const std::string& needle) {
+  args.insert(args.begin(), "run");
+  args.insert(args.end(), {"--out", out});
+  const CliRun run = run_qlio(args);
+  EXPECT_EQ(run.code, 2) << needle;
+  EXPECT_NE(run.err.find(needle), std::string::npos) << run.err;
+}
+
 TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
   TempDir dir;
   const std::string out = (dir.path() / "x").string();
-  CliRun run = run_qlio({"run", "--source", "sim:day99", "--out", out});
-  EXPECT_EQ(run.code, 2);
-  EXPECT_NE(run.err.find("unknown sequence"), std::string::npos) << run.err;
-  run = run_qlio({"run", "--source", "file.bag", "--out", out});
-  EXPECT_EQ(run.code, 2);
-  EXPECT_NE(run.err.find("expected sim:SEQUENCE"), std::string::npos) << run.err;
-  run = run_qlio({"run", "--source", "bag:/nonexistent/a.bag", "--out", out});
-  EXPECT_EQ(run.code, 2);
-  EXPECT_NE(run.err.find("/nonexistent/a.bag"), std::string::npos) << run.err;
-  run = run_qlio({"run", "--source", "sim:day02", "--profile", "nope", "--out", out});
-  EXPECT_EQ(run.code, 2);
-  EXPECT_NE(run.err.find("profile 'nope'"), std::string::npos) << run.err;
-  run = run_qlio({"run", "--mode", "split", "--out", out});
+  expect_input_error({"--source", "sim:day99"}, out, "unknown sequence");
+  expect_input_error({"--source", "file.bag"}, out, "expected sim:SEQUENCE");
+  expect_input_error({"--source", "bag:/nonexistent/a.bag"}, out, "/nonexistent/a.bag");
+  expect_input_error({"--source", "sim:day02", "--profile", "nope"}, out, "profile 'nope'");
+  expect_input_error({"--source", "sim:day02", "--gt", "gt.tum"}, out,
+                     "--gt applies to bag sources");
+  const CliRun run = run_qlio({"run", "--mode", "split", "--out", out});
   EXPECT_NE(run.code, 0);
   EXPECT_NE(run.err.find("split"), std::string::npos) << run.err;
-  run = run_qlio({"run", "--source", "sim:day02", "--gt", "gt.tum", "--out", out});
-  EXPECT_EQ(run.code, 2);
-  EXPECT_NE(run.err.find("--gt applies to bag sources"), std::string::npos) << run.err;
   EXPECT_FALSE(std::filesystem::exists(out)) << "nothing is written for a rejected command";
 }
 

@@ -17,11 +17,8 @@ struct RunResult {
 RunResult run_simulated(const std::string& profile_name, const std::string& sequence,
                         double duration_s) {
   const LioProfile profile = load_lio_profile(profile_name);
-  dataset::SimConfig sim;
-  sim.sequence = sequence;
-  sim.lidar = profile.dataset.lidar;
+  dataset::SimConfig sim = dataset::sim_config_for(profile.dataset, sequence);
   sim.duration_s = duration_s;
-  sim.T_body_lidar = profile.dataset.T_body_lidar;
   dataset::SimSource source(sim);
   CentralOdometry odometry(profile.central);
   RunResult run;
