@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   # toolchain
-  build-essential cmake pkg-config git clang-format
+  build-essential cmake pkg-config git clang-format clang libclang-rt-14-dev
   # core libraries
   libeigen3-dev libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev
   # ROS1 bags (C++ reader/writer and the Python peer used as a test oracle)
@@ -13,6 +13,8 @@ PACKAGES=(
   python3-rosbag python3-genpy python3-genmsg python3-numpy python3-sensor-msgs
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev time
+  # point-cloud compression baseline, and the sweep runner
+  libdraco-dev parallel
 )
 
 missing=()

@@ -12,6 +12,8 @@ endfunction()
 
 qlio_add_test_binary(common)
 qlio_add_test_binary(dataset RosBag::RosBag)
+qlio_add_test_binary(protocol)
+qlio_add_test_binary(sim_link)
 qlio_add_test_binary(coprocessor qlio::dataset)
 qlio_add_test_binary(host qlio::dataset)
 qlio_add_test_binary(pipeline qlio::dataset)

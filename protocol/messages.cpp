@@ -1,0 +1,54 @@
+#include "protocol/messages.hpp"
+
+#include <type_traits>
+
+namespace qlio::protocol {
+
+std::string_view to_string(MessageType type) {
+  switch (type) {
+    case MessageType::kHandshake:
+      return "HANDSHAKE";
+    case MessageType::kPoseRequest:
+      return "POSE_REQUEST";
+    case MessageType::kPoseResponse:
+      return "POSE_RESPONSE";
+    case MessageType::kMeasurements:
+      return "MEASUREMENTS";
+    case MessageType::kStateUpdate:
+      return "STATE_UPDATE";
+    case MessageType::kHeartbeat:
+      return "HEARTBEAT";
+    case MessageType::kScanData:
+      return "SCAN_DATA";
+  }
+  return "UNKNOWN";
+}
+
+std::string_view to_string(ScanCodec codec) {
+  switch (codec) {
+    case ScanCodec::kFloat32:
+      return "float32";
+    case ScanCodec::kInt8MinMax:
+      return "int8";
+    case ScanCodec::kDraco:
+      return "draco";
+  }
+  return "unknown";
+}
+
+MessageType type_of(const Body& body) {
+  return std::visit(
+      [](const auto& b) {
+        using T = std::decay_t<decltype(b)>;
+        if constexpr (std::is_same_v<T, Handshake>) return MessageType::kHandshake;
+        if constexpr (std::is_same_v<T, PoseRequest>) return MessageType::kPoseRequest;
+        if constexpr (std::is_same_v<T, PoseResponse>) return MessageType::kPoseResponse;
+        if constexpr (std::is_same_v<T, Measurements>) return MessageType::kMeasurements;
+        if constexpr (std::is_same_v<T, StateUpdate>) return MessageType::kStateUpdate;
+        if constexpr (std::is_same_v<T, Heartbeat>) return MessageType::kHeartbeat;
+        if constexpr (std::is_same_v<T, ScanData>) return MessageType::kScanData;
+      },
+      body);
+}
+
+}  // namespace qlio::protocol

@@ -1,0 +1,156 @@
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <variant>
+#include <vector>
+
+#include "common/stamp.hpp"
+
+namespace qlio::protocol {
+
+/// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
+inline constexpr uint8_t kProtocolVersion = 1;
+
+enum class MessageType : uint8_t {
+  kHandshake = 1,
+  kPoseRequest = 2,
+  kPoseResponse = 3,
+  kMeasurements = 4,
+  kStateUpdate = 5,
+  kHeartbeat = 6,
+  kScanData = 7,  ///< a whole (compressed) scan, for the centralized baselines
+};
+
+std::string_view to_string(MessageType type);
+
+/// What the rQ bucket key quantizes (see lio-core.md "What the QLIO authors' fork actually does").
+enum class RqMode : uint8_t {
+  kNormal = 0,  ///< the plane's unit normal (canonical sign); signed residual z (authors' code)
+  kResidualVector = 1,  ///< n = z u (paper text); z = |n| >= 0 and the direction comes from n^q
+};
+
+/// How MEASUREMENTS carries each measurement.
+enum class MeasurementEncoding : uint8_t {
+  kQuantized = 0,  ///< grouped fixed-point stream Z^q (paper eq. compressed_stragy)
+  kFloat32 = 1,    ///< p_lidar, normal and residual as IEEE float32 (the rQrs-float baseline)
+};
+
+/// The quantizer parameters both ends agree on in the handshake (paper Sec. IV-A).
+struct QuantizerParams {
+  int l_p = 12;            ///< bits per point coordinate
+  int l_n = 3;             ///< bits per rQ-vector axis (the bucket key has 3 l_n bits)
+  int l_z = 2;             ///< bits per residual
+  double r_max_m = 200.0;  ///< point range (-r_max, r_max) [m]
+  double r_thr_m = 0.08;   ///< residual range: |z| < r_thr [m]
+  RqMode mode = RqMode::kNormal;
+  MeasurementEncoding encoding = MeasurementEncoding::kQuantized;
+
+  bool operator==(const QuantizerParams&) const = default;
+};
+
+/// Common header of every message.
+struct Header {
+  uint8_t version = kProtocolVersion;
+  MessageType type = MessageType::kHeartbeat;
+  uint16_t seq = 0;      ///< per-sender sequence number, wraps
+  uint32_t scan_id = 0;  ///< the scan this message belongs to (0 when none)
+
+  bool operator==(const Header&) const = default;
+};
+
+struct Handshake {
+  QuantizerParams params;
+  bool operator==(const Handshake&) const = default;
+};
+
+/// Co-processor -> host: scan k ended at t_k; send the relative pose.
+struct PoseRequest {
+  common::Stamp t_k;
+  bool operator==(const PoseRequest&) const = default;
+};
+
+/// Host -> co-processor: dT_k (body at t_k in the body frame at t_{k-1}) by IMU integration from
+/// the posterior at t_{k-1}, and that posterior T_world_body(t_{k-1}). For the first scan t_prev =
+/// t_k, dT_k is identity and T_world_body_prev is the pose at t_k.
+struct PoseResponse {
+  common::Stamp t_k;
+  common::Stamp t_prev;
+  Eigen::Isometry3d T_prev_k = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d T_world_body_prev = Eigen::Isometry3d::Identity();
+};
+
+/// One quantized measurement: residual code and the three point codes (LiDAR frame).
+struct QuantizedMember {
+  uint32_t z_code = 0;
+  uint32_t p_code[3] = {0, 0, 0};
+  bool operator==(const QuantizedMember&) const = default;
+};
+
+/// One non-empty rQ bucket: its 3 l_n-bit key and members.
+struct MeasurementGroup {
+  uint32_t key = 0;
+  std::vector<QuantizedMember> members;
+  bool operator==(const MeasurementGroup&) const = default;
+};
+
+/// One float measurement (rQrs-float baseline): point (LiDAR frame at t_k), world unit normal,
+/// signed residual u . p_world + d.
+struct FloatMeasurement {
+  Eigen::Vector3f p_lidar = Eigen::Vector3f::Zero();
+  Eigen::Vector3f normal_world = Eigen::Vector3f::UnitZ();
+  float residual_m = 0.f;
+  bool operator==(const FloatMeasurement&) const = default;
+};
+
+/// Co-processor -> host: the measurements of scan k. Exactly one of `groups` (quantized encoding)
+/// and `floats` (float32 encoding) is used, as the handshake's encoding says.
+struct Measurements {
+  common::Stamp t_k;
+  std::vector<MeasurementGroup> groups;
+  std::vector<FloatMeasurement> floats;
+  bool operator==(const Measurements&) const = default;
+};
+
+/// Host -> co-processor: the posterior body pose at t_k (the co-processor inserts scan k with it).
+struct StateUpdate {
+  common::Stamp t_k;
+  Eigen::Isometry3d T_world_body = Eigen::Isometry3d::Identity();
+};
+
+struct Heartbeat {
+  common::Stamp t;
+  bool operator==(const Heartbeat&) const = default;
+};
+
+enum class ScanCodec : uint8_t {
+  kFloat32 = 0,     ///< x, y, z, t as float32 per point (central float baseline)
+  kInt8MinMax = 1,  ///< per-axis min-max INT8 (paper's Mid-INT(8))
+  kDraco = 2,       ///< Draco point-cloud compression, 8-bit positions (paper's OS-draco(8))
+};
+
+std::string_view to_string(ScanCodec codec);
+
+/// Co-processor -> host: a whole preprocessed scan, codec-encoded (the centralized baselines).
+struct ScanData {
+  common::Stamp start;
+  common::Stamp end;
+  ScanCodec codec = ScanCodec::kFloat32;
+  std::vector<uint8_t> payload;  ///< the codec's bytes (protocol/scan_codec.hpp)
+  bool operator==(const ScanData&) const = default;
+};
+
+using Body = std::variant<Handshake, PoseRequest, PoseResponse, Measurements, StateUpdate,
+                          Heartbeat, ScanData>;
+
+struct Message {
+  Header header;
+  Body body;
+};
+
+/// The type a body carries.
+MessageType type_of(const Body& body);
+
+}  // namespace qlio::protocol

@@ -1,0 +1,1 @@
+#include "sim_link/link_model.hpp"

@@ -1,0 +1,2 @@
+#include <gtest/gtest.h>
+// Replaced by the link model tests.
