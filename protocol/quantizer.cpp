@@ -1,0 +1,119 @@
+#include "protocol/quantizer.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace qlio::protocol {
+
+UniformQuantizer::UniformQuantizer(double lo, double hi, int bits)
+    : lo_(lo), hi_(hi), bits_(bits), max_code_(0), step_(0.0) {
+  if (!std::isfinite(lo) || !std::isfinite(hi) || !(lo < hi)) {
+    throw std::invalid_argument("UniformQuantizer: range [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + ") is not a finite non-empty interval");
+  }
+  if (bits < 1 || bits > 31) {
+    throw std::invalid_argument("UniformQuantizer: bits " + std::to_string(bits) +
+                                " outside [1, 31]");
+  }
+  max_code_ = (uint32_t{1} << bits) - 1;
+  // Division by a power of two is exact: for lo = -r, hi = r this is 2^(1-bits) r bit for bit.
+  step_ = (hi - lo) / std::ldexp(1.0, bits);
+}
+
+uint32_t UniformQuantizer::code(double v) const {
+  const double t = std::floor((v - lo_) / step_);
+  if (!(t >= 0.0)) return 0;  // below the range, or NaN
+  if (t >= static_cast<double>(max_code_)) return max_code_;
+  return static_cast<uint32_t>(t);
+}
+
+double UniformQuantizer::value(uint32_t code) const {
+  return lo_ + (static_cast<double>(code) + 0.5) * step_;
+}
+
+Interval UniformQuantizer::interval(uint32_t code) const {
+  return {lo_ + static_cast<double>(code) * step_, lo_ + (static_cast<double>(code) + 1.0) * step_};
+}
+
+namespace {
+
+void check_bits(const char* field, int value, int lo, int hi) {
+  if (value < lo || value > hi) {
+    throw std::invalid_argument(std::string("QuantizerParams.") + field + " = " +
+                                std::to_string(value) + " outside [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "]");
+  }
+}
+
+void check_positive(const char* field, double value) {
+  if (!std::isfinite(value) || !(value > 0.0)) {
+    throw std::invalid_argument(std::string("QuantizerParams.") + field + " = " +
+                                std::to_string(value) + " must be finite and > 0");
+  }
+}
+
+}  // namespace
+
+void validate(const QuantizerParams& params) {
+  check_bits("l_p", params.l_p, 1, 16);
+  check_bits("l_n", params.l_n, 1, 8);
+  check_bits("l_z", params.l_z, 1, 8);
+  check_positive("r_max_m", params.r_max_m);
+  check_positive("r_thr_m", params.r_thr_m);
+  if (params.mode != RqMode::kNormal && params.mode != RqMode::kResidualVector) {
+    throw std::invalid_argument(
+        "QuantizerParams.mode = " + std::to_string(static_cast<int>(params.mode)) +
+        " is not an RqMode");
+  }
+  if (params.encoding != MeasurementEncoding::kQuantized &&
+      params.encoding != MeasurementEncoding::kFloat32) {
+    throw std::invalid_argument(
+        "QuantizerParams.encoding = " + std::to_string(static_cast<int>(params.encoding)) +
+        " is not a MeasurementEncoding");
+  }
+}
+
+void canonical_normal(Eigen::Vector3d& u, double& z) {
+  const bool flip = u.z() < 0.0 || (u.z() == 0.0 && (u.y() < 0.0 || (u.y() == 0.0 && u.x() < 0.0)));
+  if (flip) {
+    u = -u;
+    z = -z;
+  }
+}
+
+namespace {
+
+const QuantizerParams& validated(const QuantizerParams& params) {
+  validate(params);
+  return params;
+}
+
+}  // namespace
+
+Quantizer::Quantizer(const QuantizerParams& params)
+    : params_(validated(params)),
+      point_(-params.r_max_m, params.r_max_m, params.l_p),
+      residual_(params.mode == RqMode::kNormal ? -params.r_thr_m : 0.0, params.r_thr_m, params.l_z),
+      axis_(params.mode == RqMode::kNormal ? -1.0 : -params.r_thr_m,
+            params.mode == RqMode::kNormal ? 1.0 : params.r_thr_m, params.l_n) {}
+
+bool Quantizer::accepts_residual(double z_m) const { return std::abs(z_m) < params_.r_thr_m; }
+
+uint32_t Quantizer::bucket_key(const Eigen::Vector3d& v) const {
+  const int l_n = params_.l_n;
+  return (axis_.code(v.x()) << (2 * l_n)) | (axis_.code(v.y()) << l_n) | axis_.code(v.z());
+}
+
+Eigen::Vector3d Quantizer::bucket_vector(uint32_t key) const {
+  const int l_n = params_.l_n;
+  const uint32_t mask = (uint32_t{1} << l_n) - 1;
+  return {axis_.value((key >> (2 * l_n)) & mask), axis_.value((key >> l_n) & mask),
+          axis_.value(key & mask)};
+}
+
+Eigen::Vector3d Quantizer::bucket_normal(uint32_t key) const {
+  return bucket_vector(key).normalized();
+}
+
+}  // namespace qlio::protocol

@@ -1,0 +1,101 @@
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+
+#include "protocol/messages.hpp"
+
+namespace qlio::protocol {
+
+/// A closed interval [lo_m, hi_m] (the set of values one code stands for).
+struct Interval {
+  double lo_m = 0.0;
+  double hi_m = 0.0;
+  bool operator==(const Interval&) const = default;
+};
+
+/// Uniform fixed-point quantizer over [lo, hi) with `bits` bits and midpoint reconstruction
+/// (paper Sec. IV-A): step = (hi - lo) / 2^bits,
+///   code(v)     = clamp(floor((v - lo) / step), 0, 2^bits - 1),
+///   value(c)    = lo + (c + 1/2) step,
+///   interval(c) = [lo + c step, lo + (c + 1) step].
+/// With lo = -r_max, hi = r_max this is the paper's f_p: step = 2^(1 - l_p) r_max and
+/// value = floor((p + r_max) / (2^(1-l_p) r_max)) 2^(1-l_p) r_max - r_max + 2^(-l_p) r_max;
+/// likewise f_n over (-r_thr, r_thr) and f_z over [0, r_thr) (step 2^(-l_z) r_thr).
+/// Values outside the range (and NaN, which maps to code 0) are clamped to the end codes.
+class UniformQuantizer {
+ public:
+  /// Requires lo < hi (both finite) and 1 <= bits <= 31 (throws std::invalid_argument).
+  UniformQuantizer(double lo, double hi, int bits);
+
+  uint32_t code(double v) const;
+  double value(uint32_t code) const;
+  Interval interval(uint32_t code) const;
+
+  double lo() const { return lo_; }
+  double hi() const { return hi_; }
+  double step() const { return step_; }
+  int bits() const { return bits_; }
+  uint32_t max_code() const { return max_code_; }
+
+ private:
+  double lo_;
+  double hi_;
+  int bits_;
+  uint32_t max_code_;
+  double step_;
+};
+
+/// Throws std::invalid_argument naming the offending field when `params` is out of range:
+/// l_p in [1, 16], l_n in [1, 8] (the 3 l_n-bit key fits 24 bits), l_z in [1, 8], r_max_m and
+/// r_thr_m finite and > 0, mode and encoding known enum values.
+void validate(const QuantizerParams& params);
+
+/// Flips the plane normal u and the signed residual z together into the canonical hemisphere:
+/// u_z > 0, or u_z == 0 and u_y > 0, or u_z == u_y == 0 and u_x > 0. (The plane u.p + d = 0 is
+/// the plane -u.p - d = 0, and the signed residual u.p + d flips with it.) u == 0 is left as is.
+void canonical_normal(Eigen::Vector3d& u, double& z);
+
+/// The quantizers both ends derive from the handshake's QuantizerParams (paper Sec. IV-A).
+class Quantizer {
+ public:
+  /// Validates `params` (see validate()).
+  explicit Quantizer(const QuantizerParams& params);
+
+  const QuantizerParams& params() const { return params_; }
+
+  /// Point coordinate, f_p: l_p bits over [-r_max, r_max).
+  uint32_t point_code(double p_m) const { return point_.code(p_m); }
+  double point_value(uint32_t code) const { return point_.value(code); }
+  const UniformQuantizer& point_quantizer() const { return point_; }
+
+  /// Residual, f_z: kNormal: the signed residual over [-r_thr, r_thr); kResidualVector: z = |n|
+  /// over [0, r_thr) (the paper's f_z exactly). l_z bits in both modes.
+  uint32_t residual_code(double z_m) const { return residual_.code(z_m); }
+  double residual_value(uint32_t code) const { return residual_.value(code); }
+  Interval residual_interval(uint32_t code) const { return residual_.interval(code); }
+  const UniformQuantizer& residual_quantizer() const { return residual_; }
+
+  /// The gate before quantization: |z| < r_thr (false for NaN).
+  bool accepts_residual(double z_m) const;
+
+  /// rQ bucket key of a 3-vector (paper eq. hash(n^q)): per axis l_n-bit code c_j, kNormal: of the
+  /// (canonical) unit normal over [-1, 1); kResidualVector: of n = z u over [-r_thr, r_thr)
+  /// (the paper's f_n). key = (c_x << 2 l_n) | (c_y << l_n) | c_z.
+  uint32_t bucket_key(const Eigen::Vector3d& v) const;
+  /// Midpoint reconstruction of the key's three axis codes.
+  Eigen::Vector3d bucket_vector(uint32_t key) const;
+  /// bucket_vector(key) normalized: the plane normal the host uses (never zero: every axis
+  /// midpoint is non-zero).
+  Eigen::Vector3d bucket_normal(uint32_t key) const;
+  /// Number of keys, 2^(3 l_n); valid keys are [0, key_count()).
+  uint32_t key_count() const { return uint32_t{1} << (3 * params_.l_n); }
+
+ private:
+  QuantizerParams params_;
+  UniformQuantizer point_;
+  UniformQuantizer residual_;
+  UniformQuantizer axis_;
+};
+
+}  // namespace qlio::protocol

@@ -1,1 +1,0 @@
-#include "sim_link/link_model.hpp"

@@ -1,2 +1,0 @@
-#pragma once
-// Placeholder; the link timing models land here.

@@ -1,2 +1,0 @@
-#include <gtest/gtest.h>
-// Replaced by the link model tests.
