@@ -1,0 +1,213 @@
+#include "sim_link/link_config.hpp"
+
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <stdexcept>
+
+namespace qlio::sim_link {
+namespace {
+
+constexpr double kMaxRateBps = 1e12;
+
+[[noreturn]] void fail(std::string_view spec, const std::string& what) {
+  throw std::invalid_argument("link '" + std::string(spec) + "': " + what);
+}
+
+// "500k", "1M", "2.5M", "921600" -> bit/s; `name` names the rate in the error messages.
+double parse_rate(std::string_view spec, std::string_view name, std::string_view text) {
+  const std::string quoted = std::string(name) + " '" + std::string(text) + "'";
+  std::string_view digits = text;
+  std::uint64_t multiplier = 1;
+  if (!digits.empty() && (digits.back() == 'k' || digits.back() == 'M')) {
+    multiplier = digits.back() == 'k' ? 1000 : 1000000;
+    digits.remove_suffix(1);
+  }
+  std::uint64_t whole = 0;
+  std::uint64_t fraction = 0;
+  std::uint64_t fraction_scale = 1;
+  bool seen_digit = false;
+  bool seen_point = false;
+  for (const char c : digits) {
+    if (c == '.' && !seen_point) {
+      seen_point = true;
+      continue;
+    }
+    if (c < '0' || c > '9') fail(spec, quoted + " is not a number");
+    seen_digit = true;
+    const auto digit = static_cast<std::uint64_t>(c - '0');
+    if (seen_point) {
+      if (fraction_scale >= 1000000000000ULL) fail(spec, quoted + " has too many decimals");
+      fraction = fraction * 10 + digit;
+      fraction_scale *= 10;
+    } else {
+      if (whole > 1000000000000ULL) fail(spec, quoted + " is out of range (at most 1e12 bit/s)");
+      whole = whole * 10 + digit;
+    }
+  }
+  if (!seen_digit) fail(spec, quoted + " is not a number");
+  if (whole > static_cast<std::uint64_t>(kMaxRateBps) / multiplier) {
+    fail(spec, quoted + " is out of range (at most 1e12 bit/s)");
+  }
+  if ((fraction * multiplier) % fraction_scale != 0) {
+    fail(spec, quoted + " is not a whole number of bit/s");
+  }
+  const std::uint64_t rate = whole * multiplier + fraction * multiplier / fraction_scale;
+  if (rate == 0) fail(spec, quoted + " must be positive");
+  return static_cast<double>(rate);
+}
+
+void require_positive_finite(double value, const char* field) {
+  if (!(value > 0.0) || !std::isfinite(value)) {
+    throw std::invalid_argument(std::string("link config: ") + field + " must be positive");
+  }
+}
+
+void require_non_negative_finite(double value, const char* field) {
+  if (!(value >= 0.0) || !std::isfinite(value)) {
+    throw std::invalid_argument(std::string("link config: ") + field + " must be >= 0");
+  }
+}
+
+bool is_fd_length(std::size_t n) {
+  return n <= 8 || n == 12 || n == 16 || n == 20 || n == 24 || n == 32 || n == 48 || n == 64;
+}
+
+}  // namespace
+
+std::string_view to_string(LinkKind kind) {
+  switch (kind) {
+    case LinkKind::kIdeal:
+      return "ideal";
+    case LinkKind::kCan:
+      return "can";
+    case LinkKind::kCanFd:
+      return "canfd";
+    case LinkKind::kUart:
+      return "uart";
+    case LinkKind::kSpi:
+      return "spi";
+  }
+  return "?";
+}
+
+std::size_t effective_tx_dl(const LinkConfig& config) {
+  if (config.isotp.tx_dl != 0) return config.isotp.tx_dl;
+  return config.kind == LinkKind::kCanFd ? 64 : 8;
+}
+
+void validate(const LinkConfig& config) {
+  require_non_negative_finite(config.latency_s, "latency_s");
+  require_non_negative_finite(config.frame_gap_s, "frame_gap_s");
+  switch (config.kind) {
+    case LinkKind::kIdeal:
+      return;
+    case LinkKind::kCan:
+    case LinkKind::kCanFd: {
+      require_positive_finite(config.bitrate_bps, "bitrate_bps");
+      if (config.kind == LinkKind::kCanFd) {
+        require_positive_finite(config.data_bitrate_bps, "data_bitrate_bps");
+      }
+      require_non_negative_finite(config.isotp.stmin_s, "isotp.stmin_s");
+      const std::size_t tx_dl = effective_tx_dl(config);
+      const bool ok =
+          config.kind == LinkKind::kCan ? tx_dl == 8 : (tx_dl >= 8 && is_fd_length(tx_dl));
+      if (!ok) {
+        throw std::invalid_argument("link config: isotp.tx_dl " + std::to_string(tx_dl) +
+                                    (config.kind == LinkKind::kCan
+                                         ? " is not 8 (classic CAN)"
+                                         : " is not a CAN FD length of 8, 12, 16, 20, 24, 32, 48 "
+                                           "or 64"));
+      }
+      return;
+    }
+    case LinkKind::kUart:
+      require_positive_finite(config.bitrate_bps, "bitrate_bps");
+      if (config.uart.bits_per_byte < 8) {
+        throw std::invalid_argument("link config: uart.bits_per_byte must be >= 8");
+      }
+      return;
+    case LinkKind::kSpi:
+      require_positive_finite(config.bitrate_bps, "bitrate_bps");
+      require_non_negative_finite(config.spi.cs_setup_s, "spi.cs_setup_s");
+      require_non_negative_finite(config.spi.cs_hold_s, "spi.cs_hold_s");
+      require_non_negative_finite(config.spi.gap_s, "spi.gap_s");
+      if (config.spi.transfer_bytes <= config.spi.header_bytes + config.spi.length_header_bytes) {
+        throw std::invalid_argument(
+            "link config: spi.transfer_bytes must exceed header_bytes + length_header_bytes");
+      }
+      return;
+  }
+  throw std::invalid_argument("link config: unknown kind");
+}
+
+LinkConfig parse_link_spec(std::string_view spec) {
+  const std::size_t colon = spec.find(':');
+  const std::string_view kind = spec.substr(0, colon);
+  const bool has_rate = colon != std::string_view::npos;
+  const std::string_view rate = has_rate ? spec.substr(colon + 1) : std::string_view{};
+  LinkConfig config;
+  const auto require_rate = [&](std::string_view example) {
+    if (!has_rate) {
+      fail(spec, "missing rate (e.g. '" + std::string(example) + "')");
+    }
+  };
+  if (kind == "ideal") {
+    if (has_rate) fail(spec, "'ideal' takes no rate");
+    config.kind = LinkKind::kIdeal;
+  } else if (kind == "can") {
+    require_rate("can:500k");
+    config.kind = LinkKind::kCan;
+    config.bitrate_bps = parse_rate(spec, "bitrate", rate);
+  } else if (kind == "canfd") {
+    require_rate("canfd:1M/5M");
+    const std::size_t slash = rate.find('/');
+    if (slash == std::string_view::npos) {
+      fail(spec, "expected '<arbitration bitrate>/<data bitrate>' (e.g. 'canfd:1M/5M')");
+    }
+    config.kind = LinkKind::kCanFd;
+    config.bitrate_bps = parse_rate(spec, "arbitration bitrate", rate.substr(0, slash));
+    config.data_bitrate_bps = parse_rate(spec, "data bitrate", rate.substr(slash + 1));
+  } else if (kind == "uart") {
+    require_rate("uart:921600");
+    config.kind = LinkKind::kUart;
+    config.bitrate_bps = parse_rate(spec, "baud rate", rate);
+  } else if (kind == "spi") {
+    require_rate("spi:10M");
+    config.kind = LinkKind::kSpi;
+    config.bitrate_bps = parse_rate(spec, "clock rate", rate);
+  } else {
+    fail(spec,
+         "unknown kind '" + std::string(kind) + "' (expected ideal, can, canfd, uart or spi)");
+  }
+  return config;
+}
+
+std::string format_rate(double rate_bps) {
+  if (rate_bps >= 1.0 && rate_bps <= kMaxRateBps && std::floor(rate_bps) == rate_bps) {
+    const auto rate = static_cast<std::uint64_t>(rate_bps);
+    if (rate % 1000000 == 0) return std::to_string(rate / 1000000) + "M";
+    if (rate % 1000 == 0) return std::to_string(rate / 1000) + "k";
+    return std::to_string(rate);
+  }
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.17g", rate_bps);
+  return buffer;
+}
+
+std::string to_string(const LinkConfig& config) {
+  switch (config.kind) {
+    case LinkKind::kIdeal:
+      return "ideal";
+    case LinkKind::kCanFd:
+      return "canfd:" + format_rate(config.bitrate_bps) + "/" +
+             format_rate(config.data_bitrate_bps);
+    case LinkKind::kCan:
+    case LinkKind::kUart:
+    case LinkKind::kSpi:
+      return std::string(to_string(config.kind)) + ":" + format_rate(config.bitrate_bps);
+  }
+  return "?";
+}
+
+}  // namespace qlio::sim_link

@@ -1,0 +1,102 @@
+#pragma once
+// Link configuration: which medium joins the co-processor and the host, at which rates, with which
+// framing parameters (models and formulas: docs/links.md).
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+namespace qlio::sim_link {
+
+enum class LinkKind {
+  kIdeal,  ///< zero transfer time (latency_s still applies)
+  kCan,    ///< classic CAN 2.0 with ISO-TP, one shared half-duplex bus
+  kCanFd,  ///< CAN FD with bit-rate switch and ISO-TP, one shared half-duplex bus
+  kUart,   ///< 8N1 UART with COBS framing and CRC-32C, full duplex
+  kSpi,    ///< SPI, master-clocked fixed-size transfers on one shared medium
+};
+
+std::string_view to_string(LinkKind kind);
+
+/// How CAN bit stuffing is counted when only the frame length is known.
+enum class Stuffing {
+  kWorstCase,  ///< one stuff bit per 4 bits after the first (Davis et al. 2007, Linux can/length.h)
+  kNone,       ///< no stuff bits (the lower bound; CAN FD fixed stuff bits in the CRC field remain)
+};
+
+/// ISO 15765-2 transport parameters (normal addressing).
+struct IsoTpConfig {
+  /// Link data length of the data frames: 8 on classic CAN; 8, 12, 16, 20, 24, 32, 48 or 64 on
+  /// CAN FD. 0 picks the default: 8 on CAN, 64 on CAN FD.
+  std::size_t tx_dl = 0;
+  /// Pad frames with fill bytes to 8 bytes (and CAN FD frames to the next valid length). Without
+  /// it classic frames are as long as their content; CAN FD frames above 8 bytes are always padded.
+  bool padding = true;
+  /// Block size sent by the receiver in its flow-control frame; 0 = one FC for the whole message.
+  std::uint8_t block_size = 0;
+  /// Minimum separation between consecutive frames (STmin), in seconds.
+  double stmin_s = 0.0;
+  /// Count the receiver's flow-control frames on the bus (they go the other way on the same bus).
+  bool fc_on_bus = true;
+};
+
+/// UART framing: COBS(message + CRC) + delimiter, each byte 8N1.
+struct UartConfig {
+  std::size_t crc_bytes = 4;        ///< CRC-32C appended to the message before COBS encoding
+  std::size_t delimiter_bytes = 1;  ///< the 0x00 frame delimiter
+  std::size_t bits_per_byte = 10;   ///< 8N1: start + 8 data + stop
+};
+
+/// SPI transfers: fixed-size, each starting with a status header; the first also carries the
+/// message length.
+struct SpiConfig {
+  std::size_t transfer_bytes = 256;     ///< bytes clocked per transfer (chip-select assertion)
+  std::size_t header_bytes = 1;         ///< status header at the start of every transfer
+  std::size_t length_header_bytes = 4;  ///< message length in the first transfer
+  double cs_setup_s = 1e-6;             ///< chip select asserted to first clock edge
+  double cs_hold_s = 1e-6;              ///< last clock edge to chip select released
+  double gap_s = 2e-6;                  ///< chip select released to the next transfer
+};
+
+struct LinkConfig {
+  LinkKind kind = LinkKind::kIdeal;
+  /// CAN: the bit rate (CAN FD: the arbitration rate); UART: the baud rate; SPI: f_sck.
+  double bitrate_bps = 500e3;
+  /// CAN FD data-phase rate (bit-rate switch); unused by the other kinds.
+  double data_bitrate_bps = 2e6;
+  /// CAN: 29-bit identifiers instead of 11-bit.
+  bool extended_id = false;
+  Stuffing stuffing = Stuffing::kWorstCase;
+  IsoTpConfig isotp{};
+  /// Software gap after every frame (CAN frame, UART frame, SPI transfer), in seconds.
+  double frame_gap_s = 0.0;
+  UartConfig uart{};
+  SpiConfig spi{};
+  /// Fixed latency added to every delivery (driver, interrupt, copy), in seconds.
+  double latency_s = 0.0;
+};
+
+/// The ISO-TP link data length in effect: isotp.tx_dl, or its default for the kind.
+std::size_t effective_tx_dl(const LinkConfig& config);
+
+/// Throws std::invalid_argument naming the first inconsistent field (non-positive rate, invalid
+/// tx_dl for the kind, SPI transfer too small for its headers, negative times, ...).
+void validate(const LinkConfig& config);
+
+/// Parses "ideal", "can:<rate>", "canfd:<arbitration rate>/<data rate>", "uart:<baud>" or
+/// "spi:<f_sck>"; a rate is a positive whole number of bit/s with an optional k (1e3) or M (1e6)
+/// suffix, e.g. "500k", "1M", "2.5M", "921600". Other fields keep their defaults. Throws
+/// std::invalid_argument naming the bad part, e.g. "link 'can:fast': bitrate 'fast' is not a
+/// number".
+LinkConfig parse_link_spec(std::string_view spec);
+
+/// The canonical spec of the kind and rates ("can:500k", "canfd:1M/5M", "uart:921600"); rates are
+/// written with M when whole megabits, k when whole kilobits. parse_link_spec(to_string(c)) gives
+/// back c's kind and rates.
+std::string to_string(const LinkConfig& config);
+
+/// A rate in the spec notation: 500000 -> "500k", 2000000 -> "2M", 921600 -> "921600".
+std::string format_rate(double rate_bps);
+
+}  // namespace qlio::sim_link
