@@ -257,7 +257,7 @@ bool read_quantized(BodyReader& r, Measurements& out, const QuantizerParams& par
     const std::string where = "group " + std::to_string(g);
     MeasurementGroup group;
     uint64_t key = 0;
-    if (!bits.read_bits(key_bits, key)) return r.truncated(where + " key");
+    if (!bits.read_bits(key_bits, key)) return r.fail(where + " truncated in key");
     group.key = static_cast<uint32_t>(key);  // 3 l_n bits: always within [0, 2^(3 l_n))
     if (!keys.insert(group.key).second) {
       return r.fail(where + " duplicates key " + std::to_string(group.key));
@@ -266,26 +266,26 @@ bool read_quantized(BodyReader& r, Measurements& out, const QuantizerParams& par
     int zeros = 0;
     uint64_t bit = 0;
     while (true) {
-      if (!bits.read_bits(1, bit)) return r.truncated(where + " member count");
+      if (!bits.read_bits(1, bit)) return r.fail(where + " truncated in member count");
       if (bit == 1) break;
       if (++zeros == 20) {
         return r.fail(where + " member count: Elias-gamma prefix of 20 zeros (count >= 2^20)");
       }
     }
     uint64_t rest = 0;
-    if (!bits.read_bits(zeros, rest)) return r.truncated(where + " member count");
+    if (!bits.read_bits(zeros, rest)) return r.fail(where + " truncated in member count");
     const uint64_t count = (uint64_t{1} << zeros) | rest;
     group.members.reserve(std::min<std::size_t>(count, bits.bits_remaining() / member_bits));
     for (uint64_t i = 0; i < count; ++i) {
       QuantizedMember member;
       uint64_t v = 0;
       if (!bits.read_bits(params.l_z, v)) {
-        return r.truncated(where + " member " + std::to_string(i));
+        return r.fail(where + " truncated in member " + std::to_string(i));
       }
       member.z_code = static_cast<uint32_t>(v);
       for (uint32_t& c : member.p_code) {
         if (!bits.read_bits(params.l_p, v)) {
-          return r.truncated(where + " member " + std::to_string(i));
+          return r.fail(where + " truncated in member " + std::to_string(i));
         }
         c = static_cast<uint32_t>(v);
       }
@@ -305,7 +305,7 @@ bool read_float32(BodyReader& r, Measurements& out) {
   if (remaining % kFloatMeasurementBytes != 0 || remaining / kFloatMeasurementBytes != count) {
     return r.fail("float32 count " + std::to_string(count) + " needs " +
                   std::to_string(static_cast<uint64_t>(count) * kFloatMeasurementBytes) +
-                  " bytes, " + std::to_string(remaining) + " present");
+                  " bytes, " + std::to_string(remaining) + " bytes present");
   }
   out.floats.resize(count);  // bounded: count == remaining / 28
   for (std::size_t i = 0; i < count; ++i) {

@@ -1,0 +1,399 @@
+#include "protocol/codec.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <bit>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "protocol/bitstream.hpp"
+
+namespace qlio::protocol {
+namespace {
+
+using ::testing::AnyOf;
+using ::testing::HasSubstr;
+using Bytes = std::vector<uint8_t>;
+
+Message make(Body body, uint16_t seq = 0x0102, uint32_t scan_id = 7) {
+  Message m;
+  m.header.type = type_of(body);
+  m.header.seq = seq;
+  m.header.scan_id = scan_id;
+  m.body = std::move(body);
+  return m;
+}
+
+/// The README's worked example: l_p 4, l_n 2, l_z 2.
+QuantizerParams tiny_params() {
+  QuantizerParams p;
+  p.l_p = 4;
+  p.l_n = 2;
+  p.l_z = 2;
+  return p;
+}
+
+Measurements tiny_measurements() {
+  Measurements m;
+  m.t_k = common::Stamp{1000};
+  m.groups.push_back({0x2D, {{1, {3, 15, 8}}, {2, {0, 1, 2}}}});
+  m.groups.push_back({0x07, {{3, {10, 5, 12}}}});
+  return m;
+}
+
+// Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
+// key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
+const Bytes kTinyMeasurements = {
+    0x01, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v1, MEASUREMENTS, seq, scan 7
+    0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
+    0x00, 0x02,                                      // 2 groups
+    0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
+};
+
+std::string decode_error(const Bytes& bytes, const QuantizerParams& params) {
+  const DecodeResult r = decode(bytes, params);
+  EXPECT_FALSE(r) << "decoded although invalid";
+  EXPECT_FALSE(r.error.empty());
+  return r.error;
+}
+
+TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
+  const Bytes bytes = encode(make(tiny_measurements()), tiny_params());
+  EXPECT_EQ(bytes, kTinyMeasurements);
+  const DecodeResult r = decode(kTinyMeasurements, tiny_params());
+  ASSERT_TRUE(r) << r.error;
+  EXPECT_EQ(r.message->header, make(tiny_measurements()).header);
+  EXPECT_EQ(std::get<Measurements>(r.message->body), tiny_measurements());
+  EXPECT_EQ(measurement_count(tiny_measurements()), 3u);
+  EXPECT_EQ(quantized_stream_bits(tiny_measurements(), tiny_params()), 58u);
+}
+
+TEST(Codec, HeartbeatBytes) {
+  const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
+  EXPECT_EQ(bytes, (Bytes{0x01, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+                          0xFF, 0xFF, 0xFF, 0xFE}));
+}
+
+TEST(Codec, HandshakeBytesAndRoundTrip) {
+  QuantizerParams p;  // l_p 12, l_n 3, l_z 2, r_max 200, r_thr 0.08
+  p.mode = RqMode::kResidualVector;
+  p.encoding = MeasurementEncoding::kFloat32;
+  const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
+  EXPECT_EQ(bytes, (Bytes{0x01, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+                          0x0C, 0x03, 0x02,                                // l_p l_n l_z
+                          0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
+                          0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
+                          0x01, 0x01}));                                   // mode, encoding
+  const DecodeResult r = decode(bytes, QuantizerParams{});
+  ASSERT_TRUE(r) << r.error;
+  EXPECT_EQ(std::get<Handshake>(r.message->body).params, p);
+}
+
+Eigen::Isometry3d pose(double angle, const Eigen::Vector3d& axis, const Eigen::Vector3d& t) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
+  T.translation() = t;
+  return T;
+}
+
+void expect_same_pose(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  EXPECT_EQ(a.translation(), b.translation());
+  EXPECT_LE((a.linear() - b.linear()).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_EQ(b.matrix().row(3), Eigen::RowVector4d(0, 0, 0, 1));
+}
+
+TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
+  PoseResponse response;
+  response.t_k = common::Stamp{2'000'000'000};
+  response.t_prev = common::Stamp{1'900'000'000};
+  response.T_prev_k = pose(0.1, {1, 2, 3}, {0.5, -0.25, 0.125});
+  response.T_world_body_prev = pose(3.0, {0, -1, 0.2}, {10, 20, -3});  // w < 0 case
+  StateUpdate update{common::Stamp{5}, pose(-2.0, {1, 0, 0}, {1e5, -1e-7, 0})};
+  ScanData scan{common::Stamp{100}, common::Stamp{200}, ScanCodec::kDraco, {9, 8, 7}};
+  Measurements floats;
+  floats.t_k = common::Stamp{77};
+  floats.floats.push_back({{1.5f, -2.f, 0.25f}, {0.f, 0.6f, 0.8f}, -0.01f});
+  floats.floats.push_back({{100.f, 0.f, -3.f}, {1.f, 0.f, 0.f}, 0.07f});
+  QuantizerParams float_params;
+  float_params.encoding = MeasurementEncoding::kFloat32;
+
+  struct Case {
+    Message message;
+    QuantizerParams params;
+    std::size_t size;
+  };
+  const Case cases[] = {
+      {make(Handshake{tiny_params()}), {}, 8 + 3 + 16 + 2},
+      {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
+      {make(response), {}, 8 + 16 + 2 * 56},
+      {make(tiny_measurements()), tiny_params(), 26},
+      {make(floats), float_params, 8 + 12 + 2 * 28},
+      {make(Measurements{common::Stamp{3}, {}, {}}), {}, 8 + 10},
+      {make(update), {}, 8 + 8 + 56},
+      {make(Heartbeat{common::Stamp{123}}), {}, 16},
+      {make(scan), {}, 8 + 21 + 3},
+  };
+  for (const Case& c : cases) {
+    const Bytes bytes = encode(c.message, c.params);
+    EXPECT_EQ(bytes.size(), c.size) << to_string(c.message.header.type);
+    const DecodeResult r = decode(bytes, c.params);
+    ASSERT_TRUE(r) << r.error;
+    EXPECT_TRUE(equivalent(c.message, *r.message)) << to_string(c.message.header.type);
+  }
+  const Bytes bytes = encode(make(response), {});
+  const auto& got = std::get<PoseResponse>(decode(bytes, {}).message->body);
+  EXPECT_EQ(got.t_k, response.t_k);
+  EXPECT_EQ(got.t_prev, response.t_prev);
+  expect_same_pose(response.T_prev_k, got.T_prev_k);
+  expect_same_pose(response.T_world_body_prev, got.T_world_body_prev);
+  // the quaternion goes out with w >= 0
+  BitReader r(std::span<const uint8_t>(bytes).subspan(24 + 56));
+  EXPECT_GE(*r.read_f64(), 0.0);
+}
+
+TEST(Codec, EveryTruncationAndEveryAppendedByteIsRejected) {
+  QuantizerParams float_params;
+  float_params.encoding = MeasurementEncoding::kFloat32;
+  Measurements floats;
+  floats.floats.push_back({});
+  const std::pair<Message, QuantizerParams> cases[] = {
+      {make(Handshake{}), {}},
+      {make(PoseRequest{common::Stamp{1}}), {}},
+      {make(PoseResponse{}), {}},
+      {make(tiny_measurements()), tiny_params()},
+      {make(Measurements{}), {}},
+      {make(floats), float_params},
+      {make(StateUpdate{}), {}},
+      {make(Heartbeat{}), {}},
+      {make(ScanData{common::Stamp{1}, common::Stamp{2}, ScanCodec::kFloat32, {1, 2, 3}}), {}},
+  };
+  for (const auto& [message, params] : cases) {
+    const Bytes bytes = encode(message, params);
+    ASSERT_TRUE(decode(bytes, params)) << to_string(message.header.type);
+    for (std::size_t n = 0; n < bytes.size(); ++n) {
+      const Bytes prefix(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(n));
+      EXPECT_FALSE(decode(prefix, params).error.empty())
+          << to_string(message.header.type) << " prefix " << n;
+    }
+    for (uint8_t extra : {0x00, 0x5A}) {
+      Bytes longer = bytes;
+      longer.push_back(extra);
+      EXPECT_THAT(decode_error(longer, params),
+                  AnyOf(HasSubstr("trailing"), HasSubstr("bytes present")))
+          << to_string(message.header.type);
+    }
+  }
+}
+
+TEST(Codec, TruncationErrorsNameTheField) {
+  Bytes cut(kTinyMeasurements.begin(), kTinyMeasurements.begin() + 18 + 6);  // 48 stream bits
+  EXPECT_EQ(decode_error(cut, tiny_params()), "MEASUREMENTS: group 1 truncated in member 0");
+  cut.resize(18 + 4);  // 32 bits: group 0's member 1 ends at bit 37
+  EXPECT_EQ(decode_error(cut, tiny_params()), "MEASUREMENTS: group 0 truncated in member 1");
+  cut.resize(18);
+  EXPECT_EQ(decode_error(cut, tiny_params()), "MEASUREMENTS: group 0 truncated in key");
+  cut.resize(12);
+  EXPECT_EQ(decode_error(cut, tiny_params()), "MEASUREMENTS: truncated in t_k");
+  cut.resize(5);
+  EXPECT_EQ(decode_error(cut, tiny_params()), "header truncated: 5 of 8 bytes");
+}
+
+TEST(Codec, RejectsBadVersionAndType) {
+  Bytes bytes = kTinyMeasurements;
+  bytes[0] = 2;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 1)");
+  for (uint8_t type : {0, 8, 255}) {
+    bytes = kTinyMeasurements;
+    bytes[1] = type;
+    EXPECT_EQ(decode_error(bytes, tiny_params()), "unknown message type " + std::to_string(type));
+  }
+}
+
+TEST(Codec, RejectsNonZeroPadding) {
+  for (uint8_t bit = 0; bit < 6; ++bit) {
+    Bytes bytes = kTinyMeasurements;
+    bytes.back() = static_cast<uint8_t>(bytes.back() | (1u << bit));
+    EXPECT_THAT(decode_error(bytes, tiny_params()), HasSubstr("padding"));
+  }
+}
+
+/// A MEASUREMENTS message with a hand-written stream (l_p 4, l_n 2, l_z 2).
+Bytes with_stream(uint16_t groups, const BitWriter& stream) {
+  Bytes bytes(kTinyMeasurements.begin(), kTinyMeasurements.begin() + 16);
+  bytes.push_back(static_cast<uint8_t>(groups >> 8));
+  bytes.push_back(static_cast<uint8_t>(groups & 0xFF));
+  bytes.insert(bytes.end(), stream.bytes().begin(), stream.bytes().end());
+  return bytes;
+}
+
+TEST(Codec, RejectsDuplicateKeys) {
+  BitWriter w;
+  for (int g = 0; g < 2; ++g) {
+    w.write_bits(0x2D, 6);
+    w.write_elias_gamma(1);
+    w.write_bits(0, 14);
+  }
+  w.align_to_byte();
+  EXPECT_EQ(decode_error(with_stream(2, w), tiny_params()),
+            "MEASUREMENTS: group 1 duplicates key 45");
+}
+
+TEST(Codec, RejectsGammaPrefixOfTwentyZeros) {
+  BitWriter w;
+  w.write_bits(0x2D, 6);
+  w.write_bits(0, 20);  // the 20th zero is rejected before anything else is read
+  w.align_to_byte();
+  EXPECT_THAT(decode_error(with_stream(1, w), tiny_params()),
+              HasSubstr("group 0 member count: Elias-gamma prefix of 20 zeros"));
+  // 19 zeros is a legal prefix (count 2^19): here the members are simply missing.
+  BitWriter v;
+  v.write_bits(0x2D, 6);
+  v.write_elias_gamma(uint64_t{1} << 19);
+  v.write_bits(0, 14);
+  v.align_to_byte();
+  EXPECT_EQ(decode_error(with_stream(1, v), tiny_params()),
+            "MEASUREMENTS: group 0 truncated in member 1");
+}
+
+TEST(Codec, RejectsInconsistentCounts) {
+  // zero groups with trailing bytes
+  Bytes bytes(kTinyMeasurements.begin(), kTinyMeasurements.begin() + 16);
+  bytes.insert(bytes.end(), {0x00, 0x00, 0x00});
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "MEASUREMENTS: zero groups but 1 trailing bytes");
+  // 65535 groups announced, two present
+  bytes = kTinyMeasurements;
+  bytes[16] = bytes[17] = 0xFF;
+  EXPECT_THAT(decode_error(bytes, tiny_params()), HasSubstr("group 2 truncated in member count"));
+  // float32: a huge count with one measurement's bytes
+  QuantizerParams fp;
+  fp.encoding = MeasurementEncoding::kFloat32;
+  Measurements floats;
+  floats.floats.push_back({});
+  Bytes f = encode(make(floats), fp);
+  f[16] = f[17] = f[18] = f[19] = 0xFF;
+  EXPECT_EQ(decode_error(f, fp),
+            "MEASUREMENTS: float32 count 4294967295 needs 120259084260 bytes, 28 bytes present");
+  f = encode(make(floats), fp);
+  f.insert(f.end(), 28, 0);  // two measurements' bytes, count 1
+  EXPECT_THAT(decode_error(f, fp), HasSubstr("count 1 needs 28 bytes, 56 bytes present"));
+}
+
+TEST(Codec, RejectsNonFiniteFloatsAndBadQuaternions) {
+  QuantizerParams fp;
+  fp.encoding = MeasurementEncoding::kFloat32;
+  Measurements floats;
+  floats.floats.push_back({});
+  Bytes f = encode(make(floats), fp);
+  f[20 + 24] = 0x7F;  // residual f32 -> 0x7F800000 = +inf
+  f[20 + 25] = 0x80;
+  EXPECT_EQ(decode_error(f, fp), "MEASUREMENTS: measurement 0 has a non-finite value");
+
+  Bytes s = encode(make(StateUpdate{}), {});
+  // qw = 1.0 (0x3FF0...) -> 1.0 + 2^-19 > 1 + 1e-6
+  s[16 + 2] = 0x00;
+  s[16 + 3] = 0x02;
+  EXPECT_THAT(decode_error(s, {}),
+              HasSubstr("STATE_UPDATE: T_world_body quaternion norm 1.0000019073486328"));
+  // within 1e-6 (1 + 2^-21 ~ 1 + 4.8e-7) is accepted and normalized
+  s[16 + 3] = 0x00;
+  s[16 + 4] = 0x80;
+  const DecodeResult ok = decode(s, {});
+  ASSERT_TRUE(ok) << ok.error;
+  EXPECT_EQ(std::get<StateUpdate>(ok.message->body).T_world_body.linear(),
+            Eigen::Matrix3d::Identity());
+  s = encode(make(StateUpdate{}), {});
+  s[16 + 32] = 0x7F;  // tx -> NaN
+  s[16 + 33] = 0xF8;
+  EXPECT_EQ(decode_error(s, {}), "STATE_UPDATE: T_world_body has a non-finite value");
+}
+
+TEST(Codec, RejectsBadScanDataAndHandshake) {
+  const Bytes scan = encode(make(ScanData{{}, {}, ScanCodec::kFloat32, {1, 2, 3}}), {});
+  Bytes b = scan;
+  b[24] = 3;  // codec
+  EXPECT_EQ(decode_error(b, {}), "SCAN_DATA: unknown codec 3");
+  b = scan;
+  b[28] = 4;  // length 4, 3 present
+  EXPECT_EQ(decode_error(b, {}), "SCAN_DATA: payload length 4 but 3 bytes present");
+  b = scan;
+  b[25] = 0x80;  // length 2^31 + 3
+  EXPECT_THAT(decode_error(b, {}), HasSubstr("payload length 2147483651 but 3 bytes"));
+
+  const Bytes hs = encode(make(Handshake{}), {});
+  struct Patch {
+    std::size_t at;
+    uint8_t value;
+    const char* field;
+  };
+  for (const Patch& p :
+       {Patch{8, 0, "l_p = 0"}, Patch{8, 17, "l_p = 17"}, Patch{9, 9, "l_n = 9"},
+        Patch{10, 0, "l_z"}, Patch{11, 0xC0, "r_max_m"}, Patch{19, 0xFF, "r_thr_m"},
+        Patch{27, 2, "mode"}, Patch{28, 2, "encoding"}}) {
+    b = hs;
+    b[p.at] = p.value;
+    EXPECT_THAT(decode_error(b, {}), HasSubstr(p.field));
+  }
+}
+
+TEST(Codec, DecodeRejectsInvalidParamsForMeasurements) {
+  QuantizerParams bad;
+  bad.l_p = 0;
+  EXPECT_THAT(decode_error(kTinyMeasurements, bad), HasSubstr("QuantizerParams.l_p"));
+}
+
+TEST(Codec, EncodeRejectsWhatTheDecoderWould) {
+  const QuantizerParams p = tiny_params();
+  auto throws = [&](Measurements m) {
+    EXPECT_THROW(encode(make(std::move(m)), p), std::invalid_argument);
+  };
+  Measurements m = tiny_measurements();
+  m.groups[0].key = 64;  // 6-bit key
+  throws(m);
+  m = tiny_measurements();
+  m.groups[1].key = m.groups[0].key;
+  throws(m);
+  m = tiny_measurements();
+  m.groups[1].members.clear();
+  throws(m);
+  m = tiny_measurements();
+  m.groups[0].members[0].p_code[2] = 16;
+  throws(m);
+  m = tiny_measurements();
+  m.groups[0].members[0].z_code = 4;
+  throws(m);
+  m = tiny_measurements();
+  m.floats.push_back({});
+  throws(m);
+  Message wrong = make(Heartbeat{});
+  wrong.header.type = MessageType::kPoseRequest;
+  EXPECT_THROW(encode(wrong, p), std::invalid_argument);
+  wrong = make(Heartbeat{});
+  wrong.header.version = 2;
+  EXPECT_THROW(encode(wrong, p), std::invalid_argument);
+  StateUpdate scaled;
+  scaled.T_world_body.linear() *= 2.0;
+  EXPECT_THROW(encode(make(scaled), p), std::invalid_argument);
+  QuantizerParams fp;
+  fp.encoding = MeasurementEncoding::kFloat32;
+  Measurements nan;
+  nan.floats.push_back({});
+  nan.floats[0].residual_m = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THROW(encode(make(nan), fp), std::invalid_argument);
+  EXPECT_THROW(encode(make(tiny_measurements()), fp), std::invalid_argument);
+}
+
+TEST(Codec, BitAccounting) {
+  QuantizerParams p;                                               // l_p 12, l_z 2
+  EXPECT_DOUBLE_EQ(paper_bits_per_measurement(p, 10, 100), 14.4);  // (100 * 14 + 40) / 100
+  EXPECT_EQ(paper_bits_per_measurement(p, 0, 0), 0.0);
+  EXPECT_DOUBLE_EQ(wire_bits_per_measurement(100, 50), 16.0);
+  // the worked example: 26 bytes, 3 measurements
+  EXPECT_NEAR(wire_bits_per_measurement(kTinyMeasurements.size(), 3), 208.0 / 3.0, 1e-12);
+  EXPECT_NEAR(paper_bits_per_measurement(tiny_params(), 2, 3), (3 * 6 + 8) / 3.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace qlio::protocol
