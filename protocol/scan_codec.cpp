@@ -12,6 +12,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace qlio::protocol {
 namespace {
@@ -23,6 +24,15 @@ constexpr size_t kInt8PointBytes = 4;
 constexpr double kInt8MaxCode = 255.0;
 constexpr int kMaxDracoBits = 30;
 constexpr int kMaxDracoSpeed = 10;
+// Draco 2.2 bitstream header: "DRACO", u8 major, u8 minor, u8 encoder type (0 = point cloud),
+// u8 method, u16 flags (0x8000 = metadata), then (point clouds, no metadata) i32 num_points.
+constexpr std::string_view kDracoMagic = "DRACO";
+constexpr size_t kDracoEncoderTypeOffset = 7;
+constexpr size_t kDracoFlagsOffset = 9;
+constexpr size_t kDracoNumPointsOffset = 11;
+constexpr size_t kDracoHeaderBytes = 15;
+constexpr uint8_t kDracoPointCloud = 0;
+constexpr uint16_t kDracoMetadataFlag = 0x8000;
 
 void put_u32(std::vector<uint8_t>& out, uint32_t v) {
   for (int i = 0; i < 4; ++i) out.push_back(static_cast<uint8_t>(v >> (8 * i)));
@@ -186,6 +196,8 @@ std::vector<uint8_t> encode_draco(const std::vector<ScanPoint>& points,
   require_finite(points, "draco");
   std::vector<uint8_t> out;
   const uint32_t n = checked_count(points.size());
+  if (n > kMaxScanPoints)
+    throw std::invalid_argument("encode_scan: more than kMaxScanPoints points");
   put_u32(out, n);
   if (n == 0) return out;
 
@@ -252,8 +264,30 @@ ScanDecodeResult decode_draco_cloud(std::span<const uint8_t> bytes) {
     if (in.remaining() != 0) return fail("draco scan: bytes after an empty cloud");
     return {};
   }
+  if (n > kMaxScanPoints) {
+    return fail("draco scan: " + std::to_string(n) + " points exceed the limit " +
+                std::to_string(kMaxScanPoints));
+  }
+  // Draco allocates for its own point count before it notices a short buffer: check that count
+  // against ours first (a corrupted count would otherwise allocate gigabytes).
+  const std::span<const uint8_t> draco_bytes = bytes.subspan(kCountBytes);
+  if (draco_bytes.size() < kDracoHeaderBytes ||
+      !std::equal(kDracoMagic.begin(), kDracoMagic.end(), draco_bytes.begin())) {
+    return fail("draco scan: no Draco header");
+  }
+  if (draco_bytes[kDracoEncoderTypeOffset] != kDracoPointCloud) {
+    return fail("draco scan: not a Draco point cloud");
+  }
+  if (draco_bytes[kDracoFlagsOffset + 1] & (kDracoMetadataFlag >> 8)) {
+    return fail("draco scan: unexpected Draco metadata");
+  }
+  Reader draco_header(draco_bytes.subspan(kDracoNumPointsOffset));
+  if (const uint32_t draco_n = draco_header.u32(); draco_n != n) {
+    return fail("draco scan: header says " + std::to_string(n) + " points, Draco header " +
+                std::to_string(draco_n));
+  }
   draco::DecoderBuffer buffer;
-  buffer.Init(reinterpret_cast<const char*>(bytes.data() + kCountBytes), in.remaining());
+  buffer.Init(reinterpret_cast<const char*>(draco_bytes.data()), draco_bytes.size());
   draco::Decoder decoder;
   auto decoded = decoder.DecodePointCloudFromBuffer(&buffer);
   if (!decoded.ok()) {

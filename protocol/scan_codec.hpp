@@ -18,6 +18,10 @@ struct ScanPoint {
   bool operator==(const ScanPoint&) const = default;
 };
 
+/// The most points a Draco scan may declare (decode rejects more; an OS1-128 scan at 2048 x 128
+/// with two returns has 524288).
+inline constexpr uint32_t kMaxScanPoints = 1u << 22;
+
 struct ScanCodecConfig {
   ScanCodec codec = ScanCodec::kFloat32;
   int draco_quantization_bits = 8;        ///< Draco position quantization, 1..30 bits
@@ -43,11 +47,13 @@ struct ScanCodecConfig {
 ///   draco_quantization_bits over the scan's bounding cube: |error| <= cube side / (2 (2^b - 1))
 ///   per axis) and one GENERIC f32 attribute for t (quantized to draco_time_quantization_bits
 ///   over the scan's time span, or raw when 0). Draco picks the method (with two attributes,
-///   Draco 1.5.5 uses its sequential encoder). The decoded point order need not match the
-///   encoded one (kd-tree reorders); nothing downstream depends on it.
+///   Draco 1.5.5 picks its kd-tree encoder at speed < 10). The decoded point order need not match
+///   the encoded one (kd-tree reorders); nothing downstream depends on it. At most kMaxScanPoints;
+///   the decoder checks n against the Draco header's point count before Draco allocates for it.
 ///
-/// Throws std::invalid_argument for out-of-range Draco options or a non-finite point (kInt8MinMax
-/// and kDraco), and std::runtime_error if Draco fails to encode.
+/// Throws std::invalid_argument for out-of-range Draco options, more than kMaxScanPoints Draco
+/// points or a non-finite point (kInt8MinMax and kDraco), and std::runtime_error if Draco fails to
+/// encode.
 std::vector<uint8_t> encode_scan(const std::vector<ScanPoint>& points,
                                  const ScanCodecConfig& config);
 
