@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/run_support.hpp"
 #include "common/error.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/metrics.hpp"
@@ -26,91 +27,6 @@
 
 namespace qlio::cli {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-struct RunOptions {
-  std::string mode = "central";
-  std::string source = "sim:day02";
-  std::string profile = "mcd-ouster";
-  std::string out_dir = "qlio-run";
-  double duration_s = 60.0;  ///< sim only
-  uint64_t seed = 0;         ///< sim only
-  int columns = 0;           ///< sim only; 0: the profile's
-  bool noise = true;         ///< sim only
-  std::string gt_path;       ///< bag only: TUM or MCD pose_inW.csv
-  int threads = 0;           ///< 0: the profile's
-  bool json = false;
-  bool quiet = false;
-};
-
-/// The sensor stream and, for simulations, its ground truth.
-struct Input {
-  std::unique_ptr<common::SensorSource> source;
-  dataset::SimSource* sim = nullptr;
-  std::string description;
-  double duration_s = 0.0;  ///< expected data length (progress), 0 if unknown
-};
-
-Input open_input(const RunOptions& o, const pipeline::LioProfile& profile) {
-  const auto colon = o.source.find(':');
-  const std::string kind = o.source.substr(0, colon);
-  const std::string arg = colon == std::string::npos ? "" : o.source.substr(colon + 1);
-  if (colon == std::string::npos || arg.empty() || (kind != "sim" && kind != "bag")) {
-    throw common::InputError(
-        fmt::format("--source '{}': expected sim:SEQUENCE (one of {}) or bag:PATH[,PATH...]",
-                    o.source, fmt::join(dataset::sequence_names(), ", ")));
-  }
-  Input input;
-  if (kind == "sim") {
-    const auto names = dataset::sequence_names();
-    if (std::find(names.begin(), names.end(), arg) == names.end()) {
-      throw common::InputError(fmt::format("--source sim:{}: unknown sequence (valid: {})", arg,
-                                           fmt::join(names, ", ")));
-    }
-    dataset::SimConfig c = dataset::sim_config_for(profile.dataset, arg);
-    c.seed = o.seed;
-    c.duration_s = o.duration_s;
-    if (o.columns > 0) c.ouster.columns = o.columns;
-    c.noise = o.noise;
-    auto sim = std::make_unique<dataset::SimSource>(c);
-    input.sim = sim.get();
-    input.duration_s = o.duration_s;
-    input.source = std::move(sim);
-  } else {
-    std::vector<std::filesystem::path> paths;
-    size_t begin = 0;
-    while (begin <= arg.size()) {
-      const size_t end = std::min(arg.find(',', begin), arg.size());
-      if (end > begin) paths.emplace_back(arg.substr(begin, end - begin));
-      begin = end + 1;
-    }
-    input.source = std::make_unique<dataset::BagSource>(paths, profile.dataset);
-  }
-  input.description = input.source->describe();
-  return input;
-}
-
-class Progress {
- public:
-  Progress(double total_s, bool quiet) : total_s_(total_s), quiet_(quiet), last_(Clock::now()) {}
-  void update(double data_s, int64_t scans) {
-    const auto now = Clock::now();
-    if (quiet_ || now - last_ < std::chrono::seconds(2)) return;
-    last_ = now;
-    if (total_s_ > 0) {
-      std::cerr << fmt::format("qlio run: {:.1f}/{:.1f} s of data, {} scans ({:.0f}%)\n", data_s,
-                               total_s_, scans, 100.0 * data_s / total_s_);
-    } else {
-      std::cerr << fmt::format("qlio run: {:.1f} s of data, {} scans\n", data_s, scans);
-    }
-  }
-
- private:
-  double total_s_;
-  bool quiet_;
-  Clock::time_point last_;
-};
 
 void write_scan_row(std::ostream& out, const pipeline::ScanReport& r) {
   const auto& t = r.times;
@@ -127,22 +43,6 @@ constexpr const char* kScanCsvHeader =
     "map_points,iterations,searches,converged,preprocess_ms,undistort_ms,downsample_ms,"
     "association_ms,solve_ms,map_insert_ms,total_ms\n";
 
-/// A pose or velocity that is not finite or absurd: the filter has diverged.
-bool diverged(const host::NavState& x) {
-  constexpr double kMaxSpeed_mps = 100.0;
-  return !x.p_world_m.allFinite() || !x.R_world_body.allFinite() ||
-         !(x.v_world_mps.norm() < kMaxSpeed_mps);
-}
-
-double percentile(std::vector<double> values, double q) {
-  if (values.empty()) return 0.0;
-  std::sort(values.begin(), values.end());
-  const double pos = q * static_cast<double>(values.size() - 1);
-  const auto lo = static_cast<size_t>(std::floor(pos));
-  const auto hi = std::min(lo + 1, values.size() - 1);
-  return values[lo] + (pos - static_cast<double>(lo)) * (values[hi] - values[lo]);
-}
-
 nlohmann::json stage_json(const std::vector<pipeline::ScanReport>& reports) {
   nlohmann::json j;
   auto add = [&](const char* name, auto member) {
@@ -150,9 +50,7 @@ nlohmann::json stage_json(const std::vector<pipeline::ScanReport>& reports) {
     for (const auto& r : reports) {
       if (!r.map_initialized) v.push_back(r.times.*member);
     }
-    j[name] = {{"median_ms", percentile(v, 0.5)},
-               {"p99_ms", percentile(v, 0.99)},
-               {"max_ms", v.empty() ? 0.0 : *std::max_element(v.begin(), v.end())}};
+    j[name] = distribution_json(v);
   };
   add("preprocess", &pipeline::StageTimes::preprocess_ms);
   add("undistort", &pipeline::StageTimes::undistort_ms);
@@ -168,42 +66,6 @@ double mean_of(const std::vector<pipeline::ScanReport>& reports, size_t pipeline
   double sum = 0.0;
   for (const auto& r : reports) sum += static_cast<double>(r.*m);
   return reports.empty() ? 0.0 : sum / static_cast<double>(reports.size());
-}
-
-std::optional<common::Trajectory> load_ground_truth(const RunOptions& o, const Input& input) {
-  if (input.sim) return input.sim->ground_truth_at_scans();
-  if (!o.gt_path.empty()) return dataset::read_trajectory(o.gt_path);
-  return std::nullopt;
-}
-
-nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Trajectory& est) {
-  dataset::MetricsConfig config;
-  const auto m = dataset::evaluate_trajectory(gt, est, config);
-  return {{"poses_matched", m.poses_matched},
-          {"path_length_m", m.path_length_m},
-          {"ate_trans_rmse_m", m.ate_trans_m.rmse},
-          {"ate_trans_max_m", m.ate_trans_m.max},
-          {"ate_trans_percent_of_path",
-           m.path_length_m > 0 ? 100.0 * m.ate_trans_m.rmse / m.path_length_m : 0.0},
-          {"ate_rot_rmse_deg", m.ate_rot_deg.rmse},
-          {"ate_rot_max_deg", m.ate_rot_deg.max},
-          {"rpe_trans_rmse_m", m.rpe_trans_m.rmse},
-          {"rpe_rot_rmse_deg", m.rpe_rot_deg.rmse},
-          {"rpe_delta_m", m.rpe_delta}};
-}
-
-nlohmann::json final_state_json(const host::NavState& x) {
-  auto vec = [](const Eigen::Vector3d& v) { return std::vector<double>{v.x(), v.y(), v.z()}; };
-  return {{"gravity_norm_mps2", x.gravity_mps2.norm()},
-          {"bias_gyro_radps", vec(x.bias_gyro_radps)},
-          {"bias_acc_mps2", vec(x.bias_acc_mps2)},
-          {"speed_mps", x.v_world_mps.norm()}};
-}
-
-long peak_rss_kib() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_maxrss;
 }
 
 void print_summary(const nlohmann::json& j) {
@@ -227,16 +89,7 @@ void print_summary(const nlohmann::json& j) {
       s["solve"]["median_ms"].get<double>(), s["map_insert"]["median_ms"].get<double>());
   std::cout << fmt::format("  wall           {:.2f} s, peak memory {:.1f} MiB\n",
                            j["wall_s"].get<double>(), j["peak_rss_kib"].get<double>() / 1024.0);
-  if (j.contains("accuracy")) {
-    const auto& a = j["accuracy"];
-    std::cout << fmt::format(
-        "  ATE            {:.3f} m ({:.3f}% of {:.1f} m), {:.3f} deg  [RPE {:.3f} m / {:.3f} deg "
-        "per {} m]\n",
-        a["ate_trans_rmse_m"].get<double>(), a["ate_trans_percent_of_path"].get<double>(),
-        a["path_length_m"].get<double>(), a["ate_rot_rmse_deg"].get<double>(),
-        a["rpe_trans_rmse_m"].get<double>(), a["rpe_rot_rmse_deg"].get<double>(),
-        a["rpe_delta_m"].get<double>());
-  }
+  print_accuracy(j);
   std::cout << fmt::format("  output         {}\n", j["out_dir"].get<std::string>());
 }
 
@@ -314,13 +167,11 @@ nlohmann::json summary_json(const RunOptions& o, const Input& input,
   };
 }
 
-std::ofstream open_output(const std::filesystem::path& path) {
-  std::ofstream stream(path);
-  if (!stream) throw common::InputError(fmt::format("cannot write {}", path.string()));
-  return stream;
-}
-
 void run(const RunOptions& o) {
+  if (o.mode != "central" || !o.link.empty()) {
+    run_linked(o);
+    return;
+  }
   pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
   if (o.threads > 0) profile.central.association.threads = o.threads;
   if (!o.gt_path.empty() && o.source.rfind("sim:", 0) == 0) {
@@ -329,14 +180,9 @@ void run(const RunOptions& o) {
   Input input = open_input(o, profile);
   // Read the ground truth first, so that a bad file fails before a long run, not after it.
   const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
-  const std::filesystem::path out(o.out_dir);
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", out.string(), ec.message()));
+  const std::filesystem::path out = make_output_dir(o.out_dir);
 
-  pipeline::CentralOdometry odometry(profile.central, [] {
-    return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
-  });
+  pipeline::CentralOdometry odometry(profile.central, wall_seconds);
   std::ofstream scans_csv = open_output(out / "scans.csv");
   scans_csv << kScanCsvHeader;
   const RunResult result = run_odometry(input, odometry, scans_csv, o.quiet);
@@ -346,16 +192,7 @@ void run(const RunOptions& o) {
   dataset::write_tum(out / "trajectory.tum", result.estimate);
 
   nlohmann::json summary = summary_json(o, input, profile, odometry, result, out);
-  if (gt) {
-    if (input.sim) dataset::write_tum(out / "groundtruth.tum", *gt);
-    try {
-      if (result.estimate.size() >= dataset::min_matched_poses(dataset::Alignment::kSe3)) {
-        summary["accuracy"] = accuracy_json(*gt, result.estimate);
-      }
-    } catch (const common::InputError& e) {
-      summary["accuracy_error"] = e.what();
-    }
-  }
+  add_accuracy(summary, gt, input, result.estimate, out);
   open_output(out / "summary.json") << summary.dump(2) << "\n";
   if (o.json) {
     std::cout << summary.dump(2) << "\n";
@@ -394,9 +231,41 @@ void add_run_command(CLI::App& app) {
       "run",
       "Run the odometry on a simulated sequence or on bags: trajectory, per-scan CSV, "
       "summary (and ATE with ground truth)");
-  cmd->add_option("--mode", opts->mode, "Pipeline: central (FAST-LIO2-class float baseline)")
-      ->check(CLI::IsMember({"central"}))
+  cmd->add_option("--mode", opts->mode,
+                  "central (float FAST-LIO2-class baseline; in-process unless --link), qlio "
+                  "(quantized split), rqrs (split, float residuals), int8 or draco (compressed "
+                  "scans, central host)")
+      ->check(CLI::IsMember({"central", "qlio", "rqrs", "int8", "draco"}))
       ->capture_default_str();
+  cmd->add_option("--link", opts->link,
+                  "Link between co-processor and host: ideal, can:1M, canfd:1M/5M, uart:921600, "
+                  "spi:10M, ... (default: spi:10M; central without --link runs in-process)");
+  cmd->add_option("--lp", opts->l_p, "qlio: bits per point coordinate l_p")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  cmd->add_option("--ln", opts->l_n, "qlio/rqrs: bits per rQ axis l_n")
+      ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  cmd->add_option("--lz", opts->l_z, "qlio: bits per residual l_z")
+      ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  cmd->add_option("--rthr", opts->r_thr_m, "Residual range r_thr [m] (0: the profile's)")
+      ->check(CLI::Range(0.0, 10.0));
+  cmd->add_option("--rq-mode", opts->rq_mode,
+                  "rQ vector: normal (unit normal + signed residual) or residual (n = z u)")
+      ->check(CLI::IsMember({"normal", "residual"}))
+      ->capture_default_str();
+  cmd->add_flag("!--no-resample", opts->resample, "qlio: send every association (no rQrs)");
+  cmd->add_option("--estimator", opts->estimator,
+                  "qlio: qmap (interval likelihood) or midpoint (dequantize to the midpoint)")
+      ->check(CLI::IsMember({"qmap", "midpoint"}))
+      ->capture_default_str();
+  cmd->add_option("--newton-steps", opts->newton_steps,
+                  "Further Newton steps of the host update with the same associations")
+      ->check(CLI::Range(0, 50))
+      ->capture_default_str();
+  cmd->add_flag("--zero-compute", opts->zero_compute,
+                "Linked runs: compute takes no virtual time (latency = link only)");
   cmd->add_option("--source", opts->source, "sim:SEQUENCE or bag:PATH[,PATH...]")
       ->capture_default_str();
   cmd->add_option("--profile", opts->profile, "Profile name in config/ or a YAML path")

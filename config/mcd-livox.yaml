@@ -40,3 +40,14 @@ mapping:
 estimator:
   max_iteration: 3
   convergence_eps: 0.001
+# The QLIO split (paper Sec. III-IV; the authors' code for what the paper leaves open).
+qlio:
+  l_p: 12                  # bits per point coordinate
+  l_n: 3                   # bits per rQ axis (512 buckets)
+  l_z: 2                   # bits per residual
+  r_max_m: 200.0           # point range (-r_max, r_max)
+  r_thr_m: 0.1             # residual range |z| < r_thr (the authors' gate: 2 x thr)
+  rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
+  ds0_m: 0.4               # rQ resampling base voxel ds_0
+  alpha: 1.2               # rQ resampling distance penalty
+  seed: 1                  # rQ resampling pick

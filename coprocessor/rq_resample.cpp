@@ -17,9 +17,10 @@ uint64_t mix(uint64_t x) {
   return x ^ (x >> 31);
 }
 
+/// The voxel of p on a grid centred on the sensor (the LiDAR origin is a cell centre).
 uint64_t voxel_code(const Eigen::Vector3d& p, double voxel_m) {
   const auto cell = [&](double v) {
-    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / voxel_m)) + (1 << 20)) &
+    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / voxel_m + 0.5)) + (1 << 20)) &
            0x1fffff;
   };
   return (cell(p.x()) << 42) | (cell(p.y()) << 21) | cell(p.z());

@@ -1,2 +1,2 @@
 qlio_add_library(host)
-target_link_libraries(qlio_host PUBLIC qlio::common Eigen3::Eigen)
+target_link_libraries(qlio_host PUBLIC qlio::common qlio::protocol Eigen3::Eigen PRIVATE fmt::fmt)

@@ -119,6 +119,31 @@ void read_estimator(const YAML::Node& root, std::string_view source, CentralConf
                });
 }
 
+void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& profile) {
+  auto& q = profile.quantizer;
+  auto& rs = profile.resample;
+  read_section(root, source, "qlio",
+               {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "rq_mode", "ds0_m", "alpha", "seed"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 if (key == "l_p") q.l_p = positive_int(s, key, n, 16);
+                 if (key == "l_n") q.l_n = positive_int(s, key, n, 8);
+                 if (key == "l_z") q.l_z = positive_int(s, key, n, 8);
+                 if (key == "r_max_m") q.r_max_m = s.number_in(key, n, 1.0, 1e4);
+                 if (key == "r_thr_m") q.r_thr_m = s.number_in(key, n, 1e-4, 10.0);
+                 if (key == "rq_mode") {
+                   q.mode =
+                       s.parse_enum(key, n,
+                                    std::array<std::pair<std::string_view, protocol::RqMode>, 2>{
+                                        {{"normal", protocol::RqMode::kNormal},
+                                         {"residual", protocol::RqMode::kResidualVector}}});
+                 }
+                 if (key == "ds0_m") rs.ds0_m = s.number_in(key, n, 0.0, 100.0);
+                 if (key == "alpha") rs.alpha = s.number_in(key, n, 0.0, 100.0);
+                 if (key == "seed")
+                   rs.seed = static_cast<uint64_t>(positive_int(s, key, n, 1 << 30));
+               });
+}
+
 }  // namespace
 
 LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source,
@@ -133,6 +158,7 @@ LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source
     read_preprocess(root, source, c);
     read_mapping(root, source, c);
     read_estimator(root, source, c);
+    read_qlio(root, source, profile);
   } catch (const YAML::Exception& e) {
     throw common::InputError(fmt::format("{}: {}", source, e.what()));
   }

@@ -2,8 +2,10 @@
 
 #include <string_view>
 
+#include "coprocessor/rq_resample.hpp"
 #include "dataset/profile.hpp"
 #include "pipeline/central_odometry.hpp"
+#include "protocol/messages.hpp"
 
 namespace qlio::pipeline {
 
@@ -11,10 +13,12 @@ namespace qlio::pipeline {
 struct LioProfile {
   dataset::DatasetProfile dataset;
   CentralConfig central;
+  protocol::QuantizerParams quantizer;     ///< the split's quantizer (section `qlio:`)
+  coprocessor::RqResampleConfig resample;  ///< rQ resampling (section `qlio:`)
 };
 
 /// Loads `config/<name>.yaml` (or a path): the `dataset:` section plus the optional `imu:`,
-/// `preprocess:`, `mapping:` and `estimator:` sections; absent keys keep the CentralConfig
+/// `preprocess:`, `mapping:`, `estimator:` and `qlio:` sections; absent keys keep the CentralConfig
 /// defaults, unknown keys and out-of-range values are errors (common::InputError naming the file
 /// and key). T_body_lidar comes from the dataset section.
 LioProfile load_lio_profile(std::string_view name_or_path);

@@ -28,9 +28,9 @@ Input random_input(int n, int key_count, uint32_t seed) {
 }
 
 std::tuple<int64_t, int64_t, int64_t> voxel_of(const Eigen::Vector3d& p, double voxel_m) {
-  return {static_cast<int64_t>(std::floor(p.x() / voxel_m)),
-          static_cast<int64_t>(std::floor(p.y() / voxel_m)),
-          static_cast<int64_t>(std::floor(p.z() / voxel_m))};
+  return {static_cast<int64_t>(std::floor(p.x() / voxel_m + 0.5)),
+          static_cast<int64_t>(std::floor(p.y() / voxel_m + 0.5)),
+          static_cast<int64_t>(std::floor(p.z() / voxel_m + 0.5))};
 }
 
 TEST(RqResample, VoxelSizeIsTheAffineRangeLawWithAFloor) {

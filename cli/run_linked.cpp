@@ -1,0 +1,277 @@
+// `qlio run` over the link: co-processor and host in one process, in virtual time, with the link's
+// bit-time model delaying every message.
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <iostream>
+#include <numeric>
+
+#include "cli/run_support.hpp"
+#include "common/error.hpp"
+#include "dataset/trajectory_io.hpp"
+#include "pipeline/linked_run.hpp"
+#include "protocol/codec.hpp"
+
+namespace qlio::cli {
+namespace {
+
+pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::LioProfile& profile) {
+  pipeline::LinkedRunConfig c;
+  c.mode = pipeline::parse_run_mode(o.mode);
+  c.lio = profile.central;
+  c.quantizer = profile.quantizer;
+  c.quantizer.l_p = o.l_p;
+  c.quantizer.l_n = o.l_n;
+  c.quantizer.l_z = o.l_z;
+  if (o.r_thr_m > 0) c.quantizer.r_thr_m = o.r_thr_m;
+  c.quantizer.mode =
+      o.rq_mode == "residual" ? protocol::RqMode::kResidualVector : protocol::RqMode::kNormal;
+  c.resample = profile.resample;
+  c.resample.enabled = o.resample;
+  c.resample.seed = o.seed == 0 ? c.resample.seed : o.seed;
+  c.update.method = o.estimator == "midpoint" ? host::QuantizedUpdateMethod::kMidpoint
+                                              : host::QuantizedUpdateMethod::kQmap;
+  c.update.newton_steps = o.newton_steps;
+  try {
+    c.link = sim_link::parse_link_spec(o.link.empty() ? "spi:10M" : o.link);
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("--link: {}", e.what()));
+  }
+  c.measured_compute = !o.zero_compute;
+  return c;
+}
+
+constexpr const char* kLinkedCsvHeader =
+    "stamp_s,scan_id,fused,points_in,points_preprocessed,points_downsampled,matches,in_range,"
+    "measurements,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,host_ms,"
+    "encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms\n";
+
+void write_row(std::ostream& out, const pipeline::LinkedScan& s) {
+  out << fmt::format(
+      "{:.9f},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},"
+      "{:.4f},{:.4f}\n",
+      s.t_k.sec(), s.scan_id, s.fused ? 1 : 0, s.points_in, s.points_preprocessed,
+      s.points_downsampled, s.matches, s.in_range, s.measurements, s.groups, s.message_bytes,
+      s.wire_bits, s.frames, s.iterations, s.coprocessor_ms, s.host_ms, s.encode_ms, s.decode_ms,
+      s.update_ms, 1e3 * s.link_s, 1e3 * s.latency_s, 1e3 * s.cycle_s);
+}
+
+struct LinkedResult {
+  std::vector<pipeline::LinkedScan> scans;
+  common::Trajectory estimate;
+  bool diverged = false;
+  std::string error;
+  double wall_s = 0.0;
+};
+
+template <typename Member>
+std::vector<double> column(const std::vector<pipeline::LinkedScan>& scans, Member m,
+                           double scale = 1.0) {
+  std::vector<double> v;
+  for (const auto& s : scans) {
+    if (s.fused) v.push_back(scale * static_cast<double>(s.*m));
+  }
+  return v;
+}
+
+double mean(const std::vector<double>& v) {
+  return v.empty() ? 0.0 : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+}
+
+nlohmann::json linked_summary(const RunOptions& o, const Input& input,
+                              const pipeline::LioProfile& profile, const pipeline::LinkedRun& run,
+                              const LinkedResult& result, const std::filesystem::path& out) {
+  // Scans that carried measurements (the first scan only starts the map).
+  std::vector<pipeline::LinkedScan> measured;
+  for (const auto& s : result.scans) {
+    if (s.fused && (s.measurements > 0 || !pipeline::is_split(run.config().mode))) {
+      measured.push_back(s);
+    }
+  }
+  const auto bytes = column(measured, &pipeline::LinkedScan::message_bytes);
+  const auto meas = column(measured, &pipeline::LinkedScan::measurements);
+  const auto groups = column(measured, &pipeline::LinkedScan::groups);
+  const auto wire = column(measured, &pipeline::LinkedScan::wire_bits);
+  const double total_meas = std::accumulate(meas.begin(), meas.end(), 0.0);
+  const double total_bytes = std::accumulate(bytes.begin(), bytes.end(), 0.0);
+  const double total_groups = std::accumulate(groups.begin(), groups.end(), 0.0);
+  const double total_wire = std::accumulate(wire.begin(), wire.end(), 0.0);
+  const auto& q = run.config().quantizer;
+  nlohmann::json j = {
+      {"mode", o.mode},
+      {"source", input.description},
+      {"profile", profile.dataset.name},
+      {"link", sim_link::to_string(run.config().link)},
+      {"quantizer",
+       {{"l_p", q.l_p},
+        {"l_n", q.l_n},
+        {"l_z", q.l_z},
+        {"r_max_m", q.r_max_m},
+        {"r_thr_m", q.r_thr_m},
+        {"rq_mode", o.rq_mode},
+        {"resample", o.resample},
+        {"estimator", o.estimator},
+        {"newton_steps", o.newton_steps}}},
+      {"scans", result.estimate.size()},
+      {"scans_dropped", run.scans_dropped()},
+      {"rejected_messages", run.rejected_messages()},
+      {"diverged", result.diverged},
+      {"error", result.error},
+      {"measurements_per_scan_mean", mean(meas)},
+      {"groups_per_scan_mean", mean(groups)},
+      {"bytes_per_scan_mean", mean(bytes)},
+      {"bytes_per_scan_max", bytes.empty() ? 0.0 : *std::max_element(bytes.begin(), bytes.end())},
+      {"bits_per_measurement", total_meas > 0 ? 8.0 * total_bytes / total_meas : 0.0},
+      {"paper_bits_per_measurement", total_meas > 0 ? protocol::paper_bits_per_measurement(
+                                                          q, static_cast<std::size_t>(total_groups),
+                                                          static_cast<std::size_t>(total_meas))
+                                                    : 0.0},
+      {"wire_bits_per_scan_mean", mean(wire)},
+      {"wire_bits_per_measurement", total_meas > 0 ? total_wire / total_meas : 0.0},
+      {"encode_ms", distribution_json(column(measured, &pipeline::LinkedScan::encode_ms))},
+      {"decode_ms", distribution_json(column(measured, &pipeline::LinkedScan::decode_ms))},
+      {"coprocessor_ms",
+       distribution_json(column(measured, &pipeline::LinkedScan::coprocessor_ms))},
+      {"host_ms", distribution_json(column(measured, &pipeline::LinkedScan::host_ms))},
+      {"link_ms", distribution_json(column(measured, &pipeline::LinkedScan::link_s, 1e3))},
+      {"latency_ms", distribution_json(column(measured, &pipeline::LinkedScan::latency_s, 1e3))},
+      {"link_totals",
+       {{"messages", run.totals().messages},
+        {"message_bytes", run.totals().message_bytes},
+        {"wire_bits", run.totals().wire_bits},
+        {"frames", run.totals().frames},
+        {"virtual_s", run.virtual_time_s()}}},
+      {"wall_s", result.wall_s},
+      {"peak_rss_kib", peak_rss_kib()},
+      {"out_dir", out.string()},
+  };
+  const double encode_decode = mean(column(measured, &pipeline::LinkedScan::encode_ms)) +
+                               mean(column(measured, &pipeline::LinkedScan::decode_ms));
+  j["encode_decode_ms_mean"] = encode_decode;
+  if (!result.scans.empty()) {
+    const auto& last = result.scans.back();
+    (void)last;
+  }
+  return j;
+}
+
+void print_linked(const nlohmann::json& j) {
+  std::cout << fmt::format("qlio run ({} over {}): {}\n", j["mode"].get<std::string>(),
+                           j["link"].get<std::string>(), j["source"].get<std::string>());
+  std::cout << fmt::format("  scans          {} fused ({} dropped, {} rejected messages){}\n",
+                           j["scans"].get<int64_t>(), j["scans_dropped"].get<int64_t>(),
+                           j["rejected_messages"].get<int64_t>(),
+                           j["diverged"].get<bool>() ? "  DIVERGED" : "");
+  std::cout << fmt::format(
+      "  per scan       {:.1f} measurements in {:.1f} groups, {:.0f} B mean / {:.0f} B max, "
+      "{:.0f} bits on the wire\n",
+      j["measurements_per_scan_mean"].get<double>(), j["groups_per_scan_mean"].get<double>(),
+      j["bytes_per_scan_mean"].get<double>(), j["bytes_per_scan_max"].get<double>(),
+      j["wire_bits_per_scan_mean"].get<double>());
+  std::cout << fmt::format(
+      "  bits/meas.     {:.2f} (every bit of the message; the paper's accounting: {:.2f})\n",
+      j["bits_per_measurement"].get<double>(), j["paper_bits_per_measurement"].get<double>());
+  std::cout << fmt::format(
+      "  time/scan      co-processor {:.2f} ms, host {:.2f} ms (encode {:.3f}, decode {:.3f}), "
+      "link {:.2f} ms\n",
+      j["coprocessor_ms"]["median_ms"].get<double>(), j["host_ms"]["median_ms"].get<double>(),
+      j["encode_ms"]["median_ms"].get<double>(), j["decode_ms"]["median_ms"].get<double>(),
+      j["link_ms"]["median_ms"].get<double>());
+  std::cout << fmt::format("  latency        p50 {:.2f} ms, p99 {:.2f} ms, max {:.2f} ms\n",
+                           j["latency_ms"]["median_ms"].get<double>(),
+                           j["latency_ms"]["p99_ms"].get<double>(),
+                           j["latency_ms"]["max_ms"].get<double>());
+  std::cout << fmt::format("  wall           {:.2f} s, peak memory {:.1f} MiB\n",
+                           j["wall_s"].get<double>(), j["peak_rss_kib"].get<double>() / 1024.0);
+  print_accuracy(j);
+  std::cout << fmt::format("  output         {}\n", j["out_dir"].get<std::string>());
+}
+
+LinkedResult run_events(Input& input, pipeline::LinkedRun& run, std::ostream& csv, bool quiet) {
+  LinkedResult result;
+  const auto t_start = Clock::now();
+  Progress progress(input.duration_s, quiet);
+  std::optional<common::Stamp> first;
+  auto consume = [&](std::vector<pipeline::LinkedScan> batch) {
+    for (auto& s : batch) {
+      write_row(csv, s);
+      if (s.fused) {
+        if (!s.pose.T_world_body.matrix().allFinite() ||
+            s.pose.T_world_body.translation().norm() > 1e5) {
+          result.diverged = true;
+        } else if (!result.diverged) {
+          result.estimate.push_back(s.pose);
+        }
+      }
+      result.scans.push_back(std::move(s));
+    }
+  };
+  try {
+    while (!result.diverged) {
+      auto event = input.source->next();
+      if (!event) break;
+      const common::Stamp at = common::available_at(*event);
+      if (!first) first = at;
+      run.add(*event);
+      consume(run.take_scans());
+      progress.update(at.sec_since(*first), static_cast<int64_t>(result.estimate.size()));
+    }
+  } catch (const common::InputError& e) {
+    result.error = e.what();
+  }
+  run.finish();
+  consume(run.take_scans());
+  result.wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();
+  return result;
+}
+
+}  // namespace
+
+void run_linked(const RunOptions& o) {
+  const pipeline::LioProfile profile = [&] {
+    pipeline::LioProfile p = pipeline::load_lio_profile(o.profile);
+    if (o.threads > 0) p.central.association.threads = o.threads;
+    return p;
+  }();
+  if (!o.gt_path.empty() && o.source.rfind("sim:", 0) == 0) {
+    throw common::InputError("--gt applies to bag sources; a sim: source has its own ground truth");
+  }
+  const pipeline::LinkedRunConfig config = linked_config(o, profile);
+  Input input = open_input(o, profile);
+  const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
+  const std::filesystem::path out = make_output_dir(o.out_dir);
+
+  pipeline::LinkedRun run(config, wall_seconds);
+  std::ofstream csv = open_output(out / "scans.csv");
+  csv << kLinkedCsvHeader;
+  const LinkedResult result = run_events(input, run, csv, o.quiet);
+  csv.close();
+  if (!csv)
+    throw common::InputError(fmt::format("writing {} failed", (out / "scans.csv").string()));
+  dataset::write_tum(out / "trajectory.tum", result.estimate);
+  nlohmann::json summary = linked_summary(o, input, profile, run, result, out);
+  add_accuracy(summary, gt, input, result.estimate, out);
+  open_output(out / "summary.json") << summary.dump(2) << "\n";
+  if (o.json) {
+    std::cout << summary.dump(2) << "\n";
+  } else {
+    print_linked(summary);
+  }
+  if (!result.error.empty()) {
+    throw common::InputError(fmt::format("{} (stopped after {} scans; outputs in {})", result.error,
+                                         result.estimate.size(), out.string()));
+  }
+  if (result.estimate.empty()) {
+    throw common::InputError(fmt::format(
+        "no scan was fused ({} dropped before the link was up or the IMU initialized; {}); "
+        "outputs in {}",
+        run.scans_dropped(), run.last_error().empty() ? "no error" : run.last_error(),
+        out.string()));
+  }
+  if (result.diverged) {
+    throw common::InputError(fmt::format("the estimate diverged after {} scans (outputs in {})",
+                                         result.estimate.size(), out.string()));
+  }
+}
+
+}  // namespace qlio::cli

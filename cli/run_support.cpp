@@ -1,0 +1,170 @@
+#include "cli/run_support.hpp"
+
+#include <fmt/format.h>
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+
+#include "common/error.hpp"
+#include "dataset/bag_source.hpp"
+#include "dataset/metrics.hpp"
+#include "dataset/trajectory_io.hpp"
+
+namespace qlio::cli {
+
+Input open_input(const RunOptions& o, const pipeline::LioProfile& profile) {
+  const auto colon = o.source.find(':');
+  const std::string kind = o.source.substr(0, colon);
+  const std::string arg = colon == std::string::npos ? "" : o.source.substr(colon + 1);
+  if (colon == std::string::npos || arg.empty() || (kind != "sim" && kind != "bag")) {
+    throw common::InputError(
+        fmt::format("--source '{}': expected sim:SEQUENCE (one of {}) or bag:PATH[,PATH...]",
+                    o.source, fmt::join(dataset::sequence_names(), ", ")));
+  }
+  Input input;
+  if (kind == "sim") {
+    const auto names = dataset::sequence_names();
+    if (std::find(names.begin(), names.end(), arg) == names.end()) {
+      throw common::InputError(fmt::format("--source sim:{}: unknown sequence (valid: {})", arg,
+                                           fmt::join(names, ", ")));
+    }
+    dataset::SimConfig c = dataset::sim_config_for(profile.dataset, arg);
+    c.seed = o.seed;
+    c.duration_s = o.duration_s;
+    if (o.columns > 0) c.ouster.columns = o.columns;
+    c.noise = o.noise;
+    auto sim = std::make_unique<dataset::SimSource>(c);
+    input.sim = sim.get();
+    input.duration_s = o.duration_s;
+    input.source = std::move(sim);
+  } else {
+    std::vector<std::filesystem::path> paths;
+    size_t begin = 0;
+    while (begin <= arg.size()) {
+      const size_t end = std::min(arg.find(',', begin), arg.size());
+      if (end > begin) paths.emplace_back(arg.substr(begin, end - begin));
+      begin = end + 1;
+    }
+    input.source = std::make_unique<dataset::BagSource>(paths, profile.dataset);
+  }
+  input.description = input.source->describe();
+  return input;
+}
+
+bool diverged(const host::NavState& x) {
+  constexpr double kMaxSpeed_mps = 100.0;
+  return !x.p_world_m.allFinite() || !x.R_world_body.allFinite() ||
+         !(x.v_world_mps.norm() < kMaxSpeed_mps);
+}
+
+double percentile(std::vector<double> values, double q) {
+  if (values.empty()) return 0.0;
+  std::sort(values.begin(), values.end());
+  const double pos = q * static_cast<double>(values.size() - 1);
+  const auto lo = static_cast<size_t>(std::floor(pos));
+  const auto hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (pos - static_cast<double>(lo)) * (values[hi] - values[lo]);
+}
+
+void Progress::update(double data_s, int64_t scans) {
+  const auto now = Clock::now();
+  if (quiet_ || now - last_ < std::chrono::seconds(2)) return;
+  last_ = now;
+  if (total_s_ > 0) {
+    std::cerr << fmt::format("qlio run: {:.1f}/{:.1f} s of data, {} scans ({:.0f}%)\n", data_s,
+                             total_s_, scans, 100.0 * data_s / total_s_);
+  } else {
+    std::cerr << fmt::format("qlio run: {:.1f} s of data, {} scans\n", data_s, scans);
+  }
+}
+
+nlohmann::json distribution_json(const std::vector<double>& values_ms) {
+  return {
+      {"median_ms", percentile(values_ms, 0.5)},
+      {"p99_ms", percentile(values_ms, 0.99)},
+      {"max_ms", values_ms.empty() ? 0.0 : *std::max_element(values_ms.begin(), values_ms.end())}};
+}
+
+std::optional<common::Trajectory> load_ground_truth(const RunOptions& o, const Input& input) {
+  if (input.sim) return input.sim->ground_truth_at_scans();
+  if (!o.gt_path.empty()) return dataset::read_trajectory(o.gt_path);
+  return std::nullopt;
+}
+
+nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Trajectory& est) {
+  dataset::MetricsConfig config;
+  const auto m = dataset::evaluate_trajectory(gt, est, config);
+  return {{"poses_matched", m.poses_matched},
+          {"path_length_m", m.path_length_m},
+          {"ate_trans_rmse_m", m.ate_trans_m.rmse},
+          {"ate_trans_max_m", m.ate_trans_m.max},
+          {"ate_trans_percent_of_path",
+           m.path_length_m > 0 ? 100.0 * m.ate_trans_m.rmse / m.path_length_m : 0.0},
+          {"ate_rot_rmse_deg", m.ate_rot_deg.rmse},
+          {"ate_rot_max_deg", m.ate_rot_deg.max},
+          {"rpe_trans_rmse_m", m.rpe_trans_m.rmse},
+          {"rpe_rot_rmse_deg", m.rpe_rot_deg.rmse},
+          {"rpe_delta_m", m.rpe_delta}};
+}
+
+nlohmann::json final_state_json(const host::NavState& x) {
+  auto vec = [](const Eigen::Vector3d& v) { return std::vector<double>{v.x(), v.y(), v.z()}; };
+  return {{"gravity_norm_mps2", x.gravity_mps2.norm()},
+          {"bias_gyro_radps", vec(x.bias_gyro_radps)},
+          {"bias_acc_mps2", vec(x.bias_acc_mps2)},
+          {"speed_mps", x.v_world_mps.norm()}};
+}
+
+long peak_rss_kib() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return usage.ru_maxrss;
+}
+
+std::ofstream open_output(const std::filesystem::path& path) {
+  std::ofstream stream(path);
+  if (!stream) throw common::InputError(fmt::format("cannot write {}", path.string()));
+  return stream;
+}
+
+double wall_seconds() {
+  return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
+}
+
+std::filesystem::path make_output_dir(const std::string& dir) {
+  const std::filesystem::path out(dir);
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", out.string(), ec.message()));
+  return out;
+}
+
+void add_accuracy(nlohmann::json& summary, const std::optional<common::Trajectory>& gt,
+                  const Input& input, const common::Trajectory& estimate,
+                  const std::filesystem::path& out) {
+  if (!gt) return;
+  if (input.sim) dataset::write_tum(out / "groundtruth.tum", *gt);
+  try {
+    if (estimate.size() >= dataset::min_matched_poses(dataset::Alignment::kSe3)) {
+      summary["accuracy"] = accuracy_json(*gt, estimate);
+    }
+  } catch (const common::InputError& e) {
+    summary["accuracy_error"] = e.what();
+  }
+}
+
+void print_accuracy(const nlohmann::json& j) {
+  if (!j.contains("accuracy")) return;
+  const auto& a = j["accuracy"];
+  std::cout << fmt::format(
+      "  ATE            {:.3f} m ({:.3f}% of {:.1f} m), {:.3f} deg  [RPE {:.3f} m / {:.3f} deg "
+      "per {} m]\n",
+      a["ate_trans_rmse_m"].get<double>(), a["ate_trans_percent_of_path"].get<double>(),
+      a["path_length_m"].get<double>(), a["ate_rot_rmse_deg"].get<double>(),
+      a["rpe_trans_rmse_m"].get<double>(), a["rpe_rot_rmse_deg"].get<double>(),
+      a["rpe_delta_m"].get<double>());
+}
+
+}  // namespace qlio::cli

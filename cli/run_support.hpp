@@ -1,0 +1,93 @@
+#pragma once
+// What `qlio run` shares between its in-process and its linked (co-processor + host) paths.
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "common/geometry.hpp"
+#include "common/sensor_source.hpp"
+#include "dataset/sim_source.hpp"
+#include "host/state.hpp"
+#include "pipeline/lio_profile.hpp"
+
+namespace qlio::cli {
+
+using Clock = std::chrono::steady_clock;
+
+struct RunOptions {
+  std::string mode = "central";
+  std::string source = "sim:day02";
+  std::string profile = "mcd-ouster";
+  std::string out_dir = "qlio-run";
+  double duration_s = 60.0;  ///< sim only
+  uint64_t seed = 0;         ///< sim only
+  int columns = 0;           ///< sim only; 0: the profile's
+  bool noise = true;         ///< sim only
+  std::string gt_path;       ///< bag only: TUM or MCD pose_inW.csv
+  int threads = 0;           ///< 0: the profile's
+  bool json = false;
+  bool quiet = false;
+  // Linked runs (every mode but central without --link).
+  std::string link;  ///< empty: central runs in-process, the other modes over spi:10M
+  int l_p = 12, l_n = 3, l_z = 2;
+  double r_thr_m = 0.0;  ///< 0: the profile's
+  std::string rq_mode = "normal";
+  bool resample = true;
+  std::string estimator = "qmap";
+  int newton_steps = 0;
+  bool zero_compute = false;  ///< link time only: compute is instantaneous in virtual time
+};
+
+/// The sensor stream and, for simulations, its ground truth.
+struct Input {
+  std::unique_ptr<common::SensorSource> source;
+  dataset::SimSource* sim = nullptr;
+  std::string description;
+  double duration_s = 0.0;  ///< expected data length (progress), 0 if unknown
+};
+
+Input open_input(const RunOptions& o, const pipeline::LioProfile& profile);
+
+/// Progress lines on stderr, at most every 2 s.
+class Progress {
+ public:
+  Progress(double total_s, bool quiet) : total_s_(total_s), quiet_(quiet), last_(Clock::now()) {}
+  void update(double data_s, int64_t scans);
+
+ private:
+  double total_s_;
+  bool quiet_;
+  Clock::time_point last_;
+};
+
+/// A pose or velocity that is not finite or absurd: the filter has diverged.
+bool diverged(const host::NavState& x);
+/// The q-quantile (0..1) by linear interpolation; 0 for no values.
+double percentile(std::vector<double> values, double q);
+/// {median_ms, p99_ms, max_ms} of the values.
+nlohmann::json distribution_json(const std::vector<double>& values_ms);
+std::optional<common::Trajectory> load_ground_truth(const RunOptions& o, const Input& input);
+nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Trajectory& est);
+nlohmann::json final_state_json(const host::NavState& x);
+long peak_rss_kib();
+std::ofstream open_output(const std::filesystem::path& path);
+/// The wall clock the cores' stage timers read [s].
+double wall_seconds();
+/// The output directory, created.
+std::filesystem::path make_output_dir(const std::string& dir);
+/// Adds "accuracy" (or "accuracy_error") to the summary when ground truth is known.
+void add_accuracy(nlohmann::json& summary, const std::optional<common::Trajectory>& gt,
+                  const Input& input, const common::Trajectory& estimate,
+                  const std::filesystem::path& out);
+void print_accuracy(const nlohmann::json& summary);
+
+/// Runs the odometry over the link (every mode but the in-process central one).
+void run_linked(const RunOptions& o);
+
+}  // namespace qlio::cli

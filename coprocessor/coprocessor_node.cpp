@@ -1,0 +1,277 @@
+#include "coprocessor/coprocessor_node.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+
+#include "coprocessor/undistort.hpp"
+#include "coprocessor/voxel_downsample.hpp"
+#include "protocol/codec.hpp"
+#include "protocol/quantizer.hpp"
+
+namespace qlio::coprocessor {
+namespace {
+
+/// The intra-scan motion from dT_k alone: identity at t_k, T_prev_k^-1 at t_{k-1}, interpolated
+/// (and extrapolated) at constant velocity in between.
+IntraScanMotion motion_from_pose_response(const protocol::PoseResponse& pose) {
+  IntraScanMotion motion;
+  const double dt_s = pose.t_prev.sec_since(pose.t_k);
+  if (dt_s < 0.0) motion.push_back({dt_s, pose.T_prev_k.inverse()});
+  motion.push_back({0.0, Eigen::Isometry3d::Identity()});
+  return motion;
+}
+
+/// One association as the rQ stage sees it: bucket key, residual z and the LiDAR-frame point.
+struct RqMeasurement {
+  uint32_t key = 0;
+  double z_m = 0.0;
+  Eigen::Vector3d normal_world;
+  Eigen::Vector3d p_lidar;
+};
+
+/// The rQ vector of a match (paper Sec. III-B): the canonical unit normal with the signed residual,
+/// or the residual vector n = z u with z = |n|.
+RqMeasurement rq_measurement(const PlaneMatch& match, const protocol::Quantizer& quantizer,
+                             protocol::RqMode mode) {
+  RqMeasurement m;
+  m.p_lidar = match.p_lidar;
+  m.normal_world = match.normal_world;
+  m.z_m = match.residual_m;
+  protocol::canonical_normal(m.normal_world, m.z_m);
+  if (mode == protocol::RqMode::kNormal) {
+    m.key = quantizer.bucket_key(m.normal_world);
+  } else {
+    m.key = quantizer.bucket_key(m.z_m * m.normal_world);
+    if (m.z_m < 0.0) m.normal_world = -m.normal_world, m.z_m = -m.z_m;
+  }
+  return m;
+}
+
+}  // namespace
+
+Coprocessor::Coprocessor(const CoprocessorConfig& config, Clock clock)
+    : config_(config), clock_(std::move(clock)), map_(config.map), associator_(config.association) {
+  protocol::Quantizer validate(config.quantizer);  // throws on bad parameters
+  (void)validate;
+}
+
+Bytes Coprocessor::encode(protocol::Body body, uint32_t scan_id) {
+  protocol::Message message;
+  message.header.type = protocol::type_of(body);
+  message.header.seq = seq_++;
+  message.header.scan_id = scan_id;
+  message.body = std::move(body);
+  return protocol::encode(message, config_.quantizer);
+}
+
+Bytes Coprocessor::handshake() { return encode(protocol::Handshake{config_.quantizer}, 0); }
+
+std::vector<Bytes> Coprocessor::on_scan(const common::LidarScan& scan) {
+  if (!linked_) {
+    ++scans_before_link_;
+    return {};
+  }
+  PendingScan pending{next_scan_id_++, scan, std::nullopt, false};
+  if (config_.mode == FrontEndMode::kScanCodec) return {process_scan_codec(pending)};
+  pending_.push_back(std::move(pending));
+  std::vector<Bytes> out{encode(protocol::PoseRequest{scan.end}, pending_.back().scan_id)};
+  for (auto& bytes : advance()) out.push_back(std::move(bytes));
+  return out;
+}
+
+void Coprocessor::reject(std::string error) {
+  ++rejected_messages_;
+  last_error_ = std::move(error);
+}
+
+std::vector<Bytes> Coprocessor::on_message(std::span<const uint8_t> bytes) {
+  auto decoded = protocol::decode(bytes, config_.quantizer);
+  if (!decoded.message) {
+    reject("co-processor: " + decoded.error);
+    return {};
+  }
+  const protocol::Message& message = *decoded.message;
+  if (const auto* ack = std::get_if<protocol::Handshake>(&message.body)) {
+    if (!(ack->params == config_.quantizer)) {
+      reject("co-processor: the host acknowledged other quantizer parameters");
+      return {};
+    }
+    linked_ = true;
+    return {};
+  }
+  if (const auto* pose = std::get_if<protocol::PoseResponse>(&message.body)) {
+    const auto it = std::find_if(pending_.begin(), pending_.end(), [&](const PendingScan& p) {
+      return p.scan_id == message.header.scan_id && p.scan.end == pose->t_k && !p.pose;
+    });
+    if (it == pending_.end()) {
+      reject(
+          fmt::format("co-processor: POSE_RESPONSE for unknown scan {}", message.header.scan_id));
+      return {};
+    }
+    it->pose = *pose;
+    return advance();
+  }
+  if (const auto* state = std::get_if<protocol::StateUpdate>(&message.body)) {
+    if (pending_.empty() || !pending_.front().measurements_sent ||
+        pending_.front().scan_id != message.header.scan_id ||
+        pending_.front().scan.end != state->t_k) {
+      reject(
+          fmt::format("co-processor: STATE_UPDATE for unexpected scan {}", message.header.scan_id));
+      return {};
+    }
+    insert_scan(state->T_world_body);
+    pending_.pop_front();
+    return advance();
+  }
+  if (std::holds_alternative<protocol::Heartbeat>(message.body)) return {};
+  reject(fmt::format("co-processor: unexpected {} from the host",
+                     protocol::to_string(message.header.type)));
+  return {};
+}
+
+std::vector<Bytes> Coprocessor::advance() {
+  std::vector<Bytes> out;
+  if (!pending_.empty() && pending_.front().pose && !pending_.front().measurements_sent) {
+    out.push_back(process_split(pending_.front()));
+    pending_.front().measurements_sent = true;
+  }
+  return out;
+}
+
+Bytes Coprocessor::process_split(PendingScan& pending) {
+  const protocol::PoseResponse& pose = *pending.pose;
+  CoprocessorScanReport report;
+  report.scan_id = pending.scan_id;
+  report.t_k = pose.t_k;
+  report.points_in = pending.scan.points.size();
+  const double t0 = now();
+  TimedCloud cloud = preprocess(pending.scan, config_.preprocess);
+  report.points_preprocessed = cloud.size();
+  const double t_pre = now();
+  undistort(cloud, motion_from_pose_response(pose), config_.T_body_lidar);
+  const double t_undistort = now();
+  const TimedCloud down = voxel_downsample(cloud, config_.scan_voxel_m);
+  scan_points_.clear();
+  for (const auto& point : down) scan_points_.push_back(point.p_lidar);
+  report.points_downsampled = scan_points_.size();
+  const double t_down = now();
+
+  protocol::Measurements measurements;
+  measurements.t_k = pose.t_k;
+  double t_assoc = t_down, t_resample = t_down;
+  if (map_.point_count() > 0) {
+    const Eigen::Isometry3d T_world_lidar =
+        pose.T_world_body_prev * pose.T_prev_k * config_.T_body_lidar;
+    associator_.reset(scan_points_);
+    const std::vector<PlaneMatch> matches = associator_.associate(map_, T_world_lidar, true);
+    report.matches = matches.size();
+    t_assoc = now();
+
+    const protocol::Quantizer quantizer(config_.quantizer);
+    std::vector<RqMeasurement> rq;
+    rq.reserve(matches.size());
+    for (const auto& match : matches) {
+      if (!quantizer.accepts_residual(match.residual_m)) continue;
+      rq.push_back(rq_measurement(match, quantizer, config_.quantizer.mode));
+    }
+    report.in_range = rq.size();
+    std::vector<uint32_t> keys;
+    std::vector<Eigen::Vector3d> points;
+    keys.reserve(rq.size());
+    points.reserve(rq.size());
+    for (const auto& m : rq) keys.push_back(m.key), points.push_back(m.p_lidar);
+    const auto buckets = rq_resample(keys, points, config_.resample, pending.scan_id);
+    t_resample = now();
+
+    for (const auto& bucket : buckets) {
+      if (config_.quantizer.encoding == protocol::MeasurementEncoding::kFloat32) {
+        for (const uint32_t i : bucket.members) {
+          measurements.floats.push_back({rq[i].p_lidar.cast<float>(),
+                                         rq[i].normal_world.cast<float>(),
+                                         static_cast<float>(rq[i].z_m)});
+        }
+        continue;
+      }
+      protocol::MeasurementGroup group;
+      group.key = bucket.key;
+      for (const uint32_t i : bucket.members) {
+        protocol::QuantizedMember member;
+        member.z_code = quantizer.residual_code(rq[i].z_m);
+        for (int axis = 0; axis < 3; ++axis) {
+          member.p_code[axis] = quantizer.point_code(rq[i].p_lidar[axis]);
+        }
+        group.members.push_back(member);
+      }
+      measurements.groups.push_back(std::move(group));
+    }
+    report.groups = buckets.size();
+    report.measurements = protocol::measurement_count(measurements);
+  }
+  Bytes bytes = encode(std::move(measurements), pending.scan_id);
+  const double t_encoded = now();
+  report.message_bytes = bytes.size();
+  report.times.preprocess_ms = 1e3 * (t_pre - t0);
+  report.times.undistort_ms = 1e3 * (t_undistort - t_pre);
+  report.times.downsample_ms = 1e3 * (t_down - t_undistort);
+  report.times.association_ms = 1e3 * (t_assoc - t_down);
+  report.times.resample_ms = 1e3 * (t_resample - t_assoc);
+  report.times.encode_ms = 1e3 * (t_encoded - t_resample);
+  current_report_ = report;
+  return bytes;
+}
+
+void Coprocessor::insert_scan(const Eigen::Isometry3d& T_world_body) {
+  const double t0 = now();
+  const Eigen::Isometry3f T_world_lidar = (T_world_body * config_.T_body_lidar).cast<float>();
+  std::vector<Eigen::Vector3f> p_world;
+  p_world.reserve(scan_points_.size());
+  for (const auto& p : scan_points_) p_world.push_back(T_world_lidar * p);
+  std::size_t inserted = p_world.size();
+  if (map_.point_count() == 0) {
+    map_.add_points(p_world);
+  } else {
+    inserted = map_.insert(p_world, associator_.neighbors());
+  }
+  if (current_report_) {
+    current_report_->points_inserted = inserted;
+    current_report_->map_points = map_.point_count();
+    current_report_->times.map_insert_ms = 1e3 * (now() - t0);
+    reports_.push_back(*current_report_);
+    current_report_.reset();
+  }
+}
+
+Bytes Coprocessor::process_scan_codec(PendingScan& pending) {
+  CoprocessorScanReport report;
+  report.scan_id = pending.scan_id;
+  report.t_k = pending.scan.end;
+  report.points_in = pending.scan.points.size();
+  const double t0 = now();
+  const TimedCloud cloud = preprocess(pending.scan, config_.preprocess);
+  report.points_preprocessed = cloud.size();
+  const double t_pre = now();
+  std::vector<protocol::ScanPoint> points;
+  points.reserve(cloud.size());
+  for (const auto& p : cloud) points.push_back({p.p_lidar, p.t_rel_end_s});
+  protocol::ScanData data;
+  data.start = pending.scan.start;
+  data.end = pending.scan.end;
+  data.codec = config_.scan_codec.codec;
+  data.payload = protocol::encode_scan(points, config_.scan_codec);
+  Bytes bytes = encode(std::move(data), pending.scan_id);
+  report.measurements = cloud.size();
+  report.message_bytes = bytes.size();
+  report.times.preprocess_ms = 1e3 * (t_pre - t0);
+  report.times.encode_ms = 1e3 * (now() - t_pre);
+  reports_.push_back(report);
+  return bytes;
+}
+
+std::vector<CoprocessorScanReport> Coprocessor::take_reports() {
+  std::vector<CoprocessorScanReport> out;
+  out.swap(reports_);
+  return out;
+}
+
+}  // namespace qlio::coprocessor

@@ -1,0 +1,130 @@
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "common/sensor_data.hpp"
+#include "coprocessor/local_map.hpp"
+#include "coprocessor/plane_association.hpp"
+#include "coprocessor/preprocess.hpp"
+#include "coprocessor/rq_resample.hpp"
+#include "protocol/messages.hpp"
+#include "protocol/scan_codec.hpp"
+
+namespace qlio::coprocessor {
+
+using Bytes = std::vector<uint8_t>;
+
+/// What the co-processor sends for each scan.
+enum class FrontEndMode {
+  kSplit,      ///< the QLIO 4-stage pipeline: measurements from its own map (qlio, rqrs)
+  kScanCodec,  ///< the whole preprocessed scan, codec-encoded (central, int8, draco baselines)
+};
+
+struct CoprocessorConfig {
+  FrontEndMode mode = FrontEndMode::kSplit;
+  PreprocessConfig preprocess;
+  double scan_voxel_m = 0.4;  ///< scan downsampling leaf [m]
+  LocalMapConfig map;
+  AssociationConfig association;
+  /// LiDAR -> body (IMU) extrinsic, fixed: p_body = T_body_lidar * p_lidar.
+  Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
+  protocol::QuantizerParams quantizer;
+  RqResampleConfig resample;
+  protocol::ScanCodecConfig scan_codec;  ///< kScanCodec only
+};
+
+/// Wall time per stage of one scan [ms], from the clock the driver supplies.
+struct CoprocessorTimes {
+  double preprocess_ms = 0, undistort_ms = 0, downsample_ms = 0, association_ms = 0,
+         resample_ms = 0, encode_ms = 0, map_insert_ms = 0;
+};
+
+/// What happened to one scan on the co-processor.
+struct CoprocessorScanReport {
+  uint32_t scan_id = 0;
+  common::Stamp t_k;
+  std::size_t points_in = 0, points_preprocessed = 0, points_downsampled = 0;
+  std::size_t matches = 0;        ///< accepted point-to-plane associations
+  std::size_t in_range = 0;       ///< of those, with |z| < r_thr
+  std::size_t measurements = 0;   ///< sent (after rQ resampling)
+  std::size_t groups = 0;         ///< non-empty rQ buckets sent
+  std::size_t message_bytes = 0;  ///< the encoded MEASUREMENTS or SCAN_DATA message
+  std::size_t points_inserted = 0, map_points = 0;
+  CoprocessorTimes times;
+};
+
+/// A monotonic clock in seconds supplied by the driver (the core holds none). Empty: times stay 0.
+using Clock = std::function<double()>;
+
+/// The co-processor of the paper's Sec. III-A, sans-IO: bytes in, bytes out.
+/// 1. on a scan it sends POSE_REQUEST(t_k);
+/// 2. on POSE_RESPONSE it undistorts with dT_k (interpolated per point time), associates the
+///    downsampled scan with its map (5-NN, plane fit), buckets by rQ vector, resamples, quantizes,
+///    group-encodes and sends MEASUREMENTS;
+/// 3. on STATE_UPDATE it inserts the scan into the map with the corrected pose.
+/// Scans are processed in order; a pose response for the next scan is held until the current
+/// scan's state update. In kScanCodec mode it only preprocesses, encodes and sends SCAN_DATA.
+/// Nothing is sent before the host acknowledged the handshake (it does once its IMU is
+/// initialized): scans that end earlier are dropped and counted.
+class Coprocessor {
+ public:
+  explicit Coprocessor(const CoprocessorConfig& config, Clock clock = {});
+
+  /// The HANDSHAKE that opens the link (quantizer parameters).
+  Bytes handshake();
+  /// A scan is complete (at its end stamp).
+  std::vector<Bytes> on_scan(const common::LidarScan& scan);
+  /// A message from the host. Malformed or unexpected messages are counted and ignored.
+  std::vector<Bytes> on_message(std::span<const uint8_t> bytes);
+
+  /// Reports of the scans whose measurements were sent, since the last call.
+  std::vector<CoprocessorScanReport> take_reports();
+
+  bool linked() const { return linked_; }
+  int64_t scans_before_link() const { return scans_before_link_; }
+  int64_t rejected_messages() const { return rejected_messages_; }
+  const std::string& last_error() const { return last_error_; }
+  const LocalMap& map() const { return map_; }
+  const CoprocessorConfig& config() const { return config_; }
+
+ private:
+  struct PendingScan {
+    uint32_t scan_id = 0;
+    common::LidarScan scan;
+    std::optional<protocol::PoseResponse> pose;
+    bool measurements_sent = false;
+  };
+
+  Bytes encode(protocol::Body body, uint32_t scan_id);
+  std::vector<Bytes> advance();
+  Bytes process_split(PendingScan& pending);
+  Bytes process_scan_codec(PendingScan& pending);
+  void insert_scan(const Eigen::Isometry3d& T_world_body);
+  void reject(std::string error);
+  double now() const { return clock_ ? clock_() : 0.0; }
+
+  CoprocessorConfig config_;
+  Clock clock_;
+  LocalMap map_;
+  PlaneAssociator associator_;
+  bool linked_ = false;
+  uint16_t seq_ = 0;
+  uint32_t next_scan_id_ = 1;
+  std::deque<PendingScan> pending_;
+  /// The current scan's downsampled points (LiDAR frame at t_k), kept for the map insertion.
+  std::vector<Eigen::Vector3f> scan_points_;
+  std::optional<CoprocessorScanReport> current_report_;
+  std::vector<CoprocessorScanReport> reports_;
+  int64_t scans_before_link_ = 0;
+  int64_t rejected_messages_ = 0;
+  std::string last_error_;
+};
+
+}  // namespace qlio::coprocessor

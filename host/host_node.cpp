@@ -1,0 +1,159 @@
+#include "host/host_node.hpp"
+
+#include <fmt/format.h>
+
+#include "protocol/codec.hpp"
+#include "protocol/quantizer.hpp"
+
+namespace qlio::host {
+
+std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measurements& measurements,
+                                                       const protocol::QuantizerParams& params,
+                                                       const Eigen::Isometry3d& T_body_lidar) {
+  std::vector<QuantizedResidual> residuals;
+  for (const auto& m : measurements.floats) {
+    const double z = m.residual_m;
+    residuals.push_back({T_body_lidar * m.p_lidar.cast<double>(),
+                         m.normal_world.cast<double>().normalized(), z, z});
+  }
+  if (measurements.groups.empty()) return residuals;
+  const protocol::Quantizer quantizer(params);
+  for (const auto& group : measurements.groups) {
+    const Eigen::Vector3d normal = quantizer.bucket_normal(group.key);
+    for (const auto& member : group.members) {
+      const Eigen::Vector3d p_lidar(quantizer.point_value(member.p_code[0]),
+                                    quantizer.point_value(member.p_code[1]),
+                                    quantizer.point_value(member.p_code[2]));
+      const auto interval = quantizer.residual_interval(member.z_code);
+      residuals.push_back({T_body_lidar * p_lidar, normal, interval.lo_m, interval.hi_m});
+    }
+  }
+  return residuals;
+}
+
+HostNode::HostNode(const HostNodeConfig& config, Clock clock)
+    : config_(config), clock_(std::move(clock)), filter_(config.estimator) {}
+
+Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
+  protocol::Message message;
+  message.header.type = protocol::type_of(body);
+  message.header.seq = seq_++;
+  message.header.scan_id = scan_id;
+  message.body = std::move(body);
+  return protocol::encode(message, params_ ? *params_ : protocol::QuantizerParams{});
+}
+
+void HostNode::reject(std::string error) {
+  ++rejected_messages_;
+  last_error_ = std::move(error);
+}
+
+std::vector<Bytes> HostNode::on_imu(const common::ImuSample& sample) {
+  filter_.add_imu(sample);
+  return answer_ready();
+}
+
+std::vector<Bytes> HostNode::answer_ready() {
+  std::vector<Bytes> out;
+  if (!filter_.initialized()) return out;
+  if (params_ && !acked_) {
+    out.push_back(encode(protocol::Handshake{*params_}, 0));
+    acked_ = true;
+  }
+  while (!awaiting_ && !requests_.empty()) {
+    const Request request = requests_.front();
+    const std::optional<Belief> prior = filter_.prior_at(request.t_k);
+    if (!prior) break;  // the IMU has not reached t_k yet
+    requests_.pop_front();
+    protocol::PoseResponse response;
+    response.t_k = request.t_k;
+    const Eigen::Isometry3d T_world_body_k = prior->x.T_world_body();
+    if (last_posterior_ && last_posterior_->stamp < request.t_k) {
+      response.t_prev = last_posterior_->stamp;
+      response.T_world_body_prev = last_posterior_->T_world_body;
+      response.T_prev_k = last_posterior_->T_world_body.inverse() * T_world_body_k;
+    } else {
+      response.t_prev = request.t_k;
+      response.T_world_body_prev = T_world_body_k;
+    }
+    out.push_back(encode(response, request.scan_id));
+    awaiting_ = request;
+  }
+  return out;
+}
+
+std::vector<Bytes> HostNode::on_message(std::span<const uint8_t> bytes) {
+  const double t0 = now();
+  auto decoded = protocol::decode(bytes, params_ ? *params_ : protocol::QuantizerParams{});
+  const double decode_s = now() - t0;
+  if (!decoded.message) {
+    reject("host: " + decoded.error);
+    return {};
+  }
+  const protocol::Message& message = *decoded.message;
+  if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
+    params_ = handshake->params;
+    acked_ = false;
+    return answer_ready();
+  }
+  if (!params_) {
+    reject(fmt::format("host: {} before the handshake", protocol::to_string(message.header.type)));
+    return {};
+  }
+  if (const auto* request = std::get_if<protocol::PoseRequest>(&message.body)) {
+    requests_.push_back({message.header.scan_id, request->t_k});
+    return answer_ready();
+  }
+  if (std::holds_alternative<protocol::Measurements>(message.body)) {
+    std::vector<Bytes> out{apply_measurements(message, bytes.size(), decode_s)};
+    if (out.front().empty()) out.clear();
+    for (auto& b : answer_ready()) out.push_back(std::move(b));
+    return out;
+  }
+  if (std::holds_alternative<protocol::Heartbeat>(message.body)) return {};
+  reject(fmt::format("host: unexpected {} from the co-processor",
+                     protocol::to_string(message.header.type)));
+  return {};
+}
+
+Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t bytes,
+                                   double decode_s) {
+  const auto& measurements = std::get<protocol::Measurements>(message.body);
+  if (!awaiting_ || awaiting_->scan_id != message.header.scan_id ||
+      awaiting_->t_k != measurements.t_k) {
+    reject(fmt::format("host: MEASUREMENTS for unexpected scan {}", message.header.scan_id));
+    return {};
+  }
+  HostScanReport report;
+  report.scan_id = message.header.scan_id;
+  report.t_k = measurements.t_k;
+  report.message_bytes = bytes;
+  report.groups = measurements.groups.size();
+  const double t0 = now();
+  const auto residuals = dequantize_measurements(measurements, *params_, config_.T_body_lidar);
+  report.measurements = residuals.size();
+  const double t_dequantized = now();
+  QuantizedUpdateConfig update = config_.update;
+  if (!measurements.floats.empty()) update.method = QuantizedUpdateMethod::kGaussian;
+  const UpdateResult result = filter_.update_at(measurements.t_k, [&](Belief& belief) {
+    return quantized_update(belief, residuals, update);
+  });
+  report.decode_ms = 1e3 * (decode_s + t_dequantized - t0);  // message decode + dequantization
+  report.update_ms = 1e3 * (now() - t_dequantized);
+  report.applied = result.applied;
+  report.iterations = result.iterations;
+  const Eigen::Isometry3d T_world_body = filter_.posterior_pose(measurements.t_k);
+  report.pose = {measurements.t_k, T_world_body};
+  last_posterior_ = report.pose;
+  awaiting_.reset();
+  reports_.push_back(report);
+  return encode(protocol::StateUpdate{measurements.t_k, T_world_body}, message.header.scan_id);
+}
+
+std::vector<HostScanReport> HostNode::take_reports() {
+  std::vector<HostScanReport> out;
+  out.swap(reports_);
+  return out;
+}
+
+}  // namespace qlio::host

@@ -1,0 +1,294 @@
+#include "pipeline/linked_run.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <limits>
+
+#include "common/error.hpp"
+
+namespace qlio::pipeline {
+namespace {
+
+constexpr RunMode kModes[] = {RunMode::kCentral, RunMode::kQlio, RunMode::kRqrs, RunMode::kInt8,
+                              RunMode::kDraco};
+
+/// The type and scan id of an encoded message (header layout: protocol/README.md).
+struct HeaderPeek {
+  protocol::MessageType type = protocol::MessageType::kHeartbeat;
+  uint32_t scan_id = 0;
+};
+
+HeaderPeek peek(const coprocessor::Bytes& bytes) {
+  HeaderPeek h;
+  if (bytes.size() < 8) return h;
+  h.type = static_cast<protocol::MessageType>(bytes[1]);
+  h.scan_id = (uint32_t{bytes[4]} << 24) | (uint32_t{bytes[5]} << 16) | (uint32_t{bytes[6]} << 8) |
+              uint32_t{bytes[7]};
+  return h;
+}
+
+bool carries_scan(protocol::MessageType type) {
+  return type == protocol::MessageType::kMeasurements || type == protocol::MessageType::kScanData;
+}
+
+coprocessor::CoprocessorConfig coprocessor_config(const LinkedRunConfig& c) {
+  coprocessor::CoprocessorConfig cop;
+  cop.mode =
+      is_split(c.mode) ? coprocessor::FrontEndMode::kSplit : coprocessor::FrontEndMode::kScanCodec;
+  cop.preprocess = c.lio.preprocess;
+  cop.scan_voxel_m = c.lio.scan_voxel_m;
+  cop.map = c.lio.map;
+  cop.association = c.lio.association;
+  cop.T_body_lidar = c.lio.T_body_lidar;
+  cop.quantizer = c.quantizer;
+  cop.quantizer.encoding = c.mode == RunMode::kRqrs ? protocol::MeasurementEncoding::kFloat32
+                                                    : protocol::MeasurementEncoding::kQuantized;
+  cop.resample = c.resample;
+  if (c.mode == RunMode::kRqrs) cop.resample.enabled = true;
+  cop.scan_codec = c.scan_codec;
+  cop.scan_codec.codec = c.mode == RunMode::kInt8    ? protocol::ScanCodec::kInt8MinMax
+                         : c.mode == RunMode::kDraco ? protocol::ScanCodec::kDraco
+                                                     : protocol::ScanCodec::kFloat32;
+  return cop;
+}
+
+double sum(const coprocessor::CoprocessorTimes& t) {
+  return t.preprocess_ms + t.undistort_ms + t.downsample_ms + t.association_ms + t.resample_ms +
+         t.encode_ms + t.map_insert_ms;
+}
+
+}  // namespace
+
+std::string_view to_string(RunMode mode) {
+  switch (mode) {
+    case RunMode::kCentral:
+      return "central";
+    case RunMode::kQlio:
+      return "qlio";
+    case RunMode::kRqrs:
+      return "rqrs";
+    case RunMode::kInt8:
+      return "int8";
+    case RunMode::kDraco:
+      return "draco";
+  }
+  return "unknown";
+}
+
+RunMode parse_run_mode(std::string_view name) {
+  for (const RunMode mode : kModes) {
+    if (to_string(mode) == name) return mode;
+  }
+  throw common::InputError(
+      fmt::format("--mode '{}': expected one of central, qlio, rqrs, int8, draco", name));
+}
+
+bool is_split(RunMode mode) { return mode == RunMode::kQlio || mode == RunMode::kRqrs; }
+
+LinkedRun::LinkedRun(const LinkedRunConfig& config, StageClock wall_clock)
+    : config_(config), wall_(std::move(wall_clock)), link_(config.link) {
+  coprocessor_ = std::make_unique<coprocessor::Coprocessor>(coprocessor_config(config_), wall_);
+  if (is_split(config_.mode)) {
+    host::HostNodeConfig host;
+    host.estimator = config_.lio.estimator;
+    host.update = config_.update;
+    host.update.sigma2_m2 = config_.lio.laser_point_var_m2;
+    host.T_body_lidar = config_.lio.T_body_lidar;
+    split_host_ = std::make_unique<host::HostNode>(host, wall_);
+  } else {
+    central_host_ = std::make_unique<CentralHost>(config_.lio, wall_);
+  }
+}
+
+template <typename Work>
+void LinkedRun::run_on(Side side, double t_arrival_s, Work&& work) {
+  double& busy = busy_until_s_[side == Side::kHost];
+  const double start_s = std::max(t_arrival_s, busy);
+  const double w0 = wall_ ? wall_() : 0.0;
+  std::vector<coprocessor::Bytes> out = work();
+  const double work_s = config_.measured_compute && wall_ ? wall_() - w0 : 0.0;
+  const double done_s = start_s + work_s;
+  busy = done_s;
+  for (const auto& bytes : out) {
+    const HeaderPeek h = peek(bytes);
+    if (side == Side::kCoprocessor && h.type == protocol::MessageType::kPoseRequest) {
+      timelines_[h.scan_id].t_k_s = t_arrival_s;
+    }
+    if (side == Side::kCoprocessor && h.type == protocol::MessageType::kScanData) {
+      timelines_[h.scan_id].t_k_s = t_arrival_s;
+    }
+    if (side == Side::kCoprocessor && carries_scan(h.type)) timelines_[h.scan_id].ready_s = done_s;
+  }
+  collect_reports();
+  for (auto& [id, timeline] : timelines_) {
+    LinkedScan& scan = scans_[id];
+    if (side == Side::kHost && scan.fused && timeline.host_done_s < 0)
+      timeline.host_done_s = done_s;
+  }
+  send(side, done_s, std::move(out));
+  if (side == Side::kCoprocessor) {
+    for (auto& [id, timeline] : timelines_) {
+      if (scans_[id].points_in > 0 && timeline.cop_done_s < 0) timeline.cop_done_s = done_s;
+    }
+  }
+}
+
+void LinkedRun::send(Side from, double t_ready_s, std::vector<coprocessor::Bytes> messages) {
+  const auto end = from == Side::kHost ? sim_link::End::kHost : sim_link::End::kCoprocessor;
+  for (auto& bytes : messages) {
+    const sim_link::Delivery d = link_.send(end, bytes.size(), t_ready_s);
+    ++totals_.messages;
+    totals_.message_bytes += bytes.size();
+    totals_.wire_bits += d.wire_bits;
+    totals_.frames += d.frames;
+    const HeaderPeek h = peek(bytes);
+    if (from == Side::kCoprocessor && carries_scan(h.type)) {
+      LinkedScan& scan = scans_[h.scan_id];
+      scan.wire_bits = d.wire_bits;
+      scan.frames = d.frames;
+      scan.link_s = d.t_delivered_s - t_ready_s;
+      timelines_[h.scan_id].delivered_s = d.t_delivered_s;
+    }
+    in_flight_.push({d.t_delivered_s, order_++,
+                     from == Side::kHost ? Side::kCoprocessor : Side::kHost, std::move(bytes)});
+  }
+}
+
+void LinkedRun::deliver_until(double t_s) {
+  while (!in_flight_.empty() && in_flight_.top().t_delivered_s <= t_s) {
+    InFlight message = in_flight_.top();
+    in_flight_.pop();
+    now_s_ = std::max(now_s_, message.t_delivered_s);
+    handle_delivery(std::move(message));
+  }
+}
+
+void LinkedRun::handle_delivery(InFlight message) {
+  if (message.to == Side::kCoprocessor) {
+    run_on(Side::kCoprocessor, message.t_delivered_s,
+           [&] { return coprocessor_->on_message(message.bytes); });
+  } else if (split_host_) {
+    run_on(Side::kHost, message.t_delivered_s,
+           [&] { return split_host_->on_message(message.bytes); });
+  } else {
+    run_on(Side::kHost, message.t_delivered_s,
+           [&] { return central_host_->on_message(message.bytes); });
+  }
+}
+
+void LinkedRun::add(const common::SensorEvent& event) {
+  const common::Stamp t = common::available_at(event);
+  if (!started_) {
+    started_ = true;
+    t0_ns_ = t.ns;
+    send(Side::kCoprocessor, 0.0, {coprocessor_->handshake()});
+  }
+  const double t_s = seconds(t);
+  deliver_until(t_s);
+  now_s_ = std::max(now_s_, t_s);
+  if (const auto* imu = std::get_if<common::ImuSample>(&event)) {
+    if (split_host_) {
+      run_on(Side::kHost, t_s, [&] { return split_host_->on_imu(*imu); });
+    } else {
+      run_on(Side::kHost, t_s, [&] { return central_host_->on_imu(*imu); });
+    }
+  } else {
+    const auto& scan = std::get<common::LidarScan>(event);
+    run_on(Side::kCoprocessor, t_s, [&] { return coprocessor_->on_scan(scan); });
+  }
+}
+
+void LinkedRun::finish() {
+  deliver_until(std::numeric_limits<double>::infinity());
+  if (central_host_) {
+    run_on(Side::kHost, busy_until_s_[1], [&] {
+      central_host_->finish();
+      return std::vector<coprocessor::Bytes>{};
+    });
+  }
+  next_complete_ = std::numeric_limits<uint32_t>::max();  // everything left is complete
+}
+
+void LinkedRun::collect_reports() {
+  for (const auto& r : coprocessor_->take_reports()) {
+    LinkedScan& scan = scans_[r.scan_id];
+    scan.scan_id = r.scan_id;
+    scan.t_k = r.t_k;
+    scan.points_in = r.points_in;
+    scan.points_preprocessed = r.points_preprocessed;
+    scan.points_downsampled = r.points_downsampled;
+    scan.matches = r.matches;
+    scan.in_range = r.in_range;
+    scan.measurements = r.measurements;
+    scan.groups = r.groups;
+    scan.message_bytes = r.message_bytes;
+    scan.encode_ms = r.times.encode_ms;
+    scan.map_insert_ms = r.times.map_insert_ms;
+    scan.coprocessor_ms = sum(r.times);
+  }
+  if (split_host_) {
+    for (const auto& r : split_host_->take_reports()) {
+      LinkedScan& scan = scans_[r.scan_id];
+      scan.fused = true;
+      scan.pose = r.pose;
+      scan.iterations = r.iterations;
+      scan.decode_ms = r.decode_ms;
+      scan.update_ms = r.update_ms;
+      scan.host_ms = r.decode_ms + r.update_ms;
+    }
+  } else {
+    for (const auto& r : central_host_->take_reports()) {
+      LinkedScan& scan = scans_[r.scan_id];
+      scan.fused = true;
+      scan.pose = r.scan.pose;
+      scan.iterations = r.scan.iterations;
+      scan.decode_ms = r.decode_ms;
+      scan.update_ms = r.scan.times.solve_ms;
+      scan.host_ms = r.decode_ms + r.scan.times.total_ms;
+      scan.points_downsampled = r.scan.points_downsampled;
+      scan.matches = r.scan.points_used;
+      scan.measurements = r.scan.points_used;  // what the estimator used (paper Table II avg.num)
+    }
+  }
+}
+
+std::vector<LinkedScan> LinkedRun::take_scans() {
+  std::vector<LinkedScan> out;
+  for (auto it = scans_.begin(); it != scans_.end();) {
+    const Timeline& timeline = timelines_[it->first];
+    const bool done =
+        is_split(config_.mode) ? timeline.cop_done_s >= 0 && it->second.fused : it->second.fused;
+    if (!done && next_complete_ != std::numeric_limits<uint32_t>::max()) break;
+    LinkedScan scan = it->second;
+    if (scan.fused) scan.latency_s = timeline.host_done_s - timeline.t_k_s;
+    if (is_split(config_.mode) && timeline.cop_done_s >= 0) {
+      scan.cycle_s = timeline.cop_done_s - timeline.t_k_s;
+    }
+    out.push_back(std::move(scan));
+    timelines_.erase(it->first);
+    it = scans_.erase(it);
+  }
+  return out;
+}
+
+int64_t LinkedRun::scans_dropped() const {
+  int64_t dropped = coprocessor_->scans_before_link();
+  if (central_host_) {
+    dropped +=
+        central_host_->odometry().scans_before_init() + central_host_->odometry().scans_late();
+  }
+  return dropped;
+}
+
+int64_t LinkedRun::rejected_messages() const {
+  return coprocessor_->rejected_messages() +
+         (split_host_ ? split_host_->rejected_messages() : central_host_->rejected_messages());
+}
+
+std::string LinkedRun::last_error() const {
+  if (!coprocessor_->last_error().empty()) return coprocessor_->last_error();
+  return split_host_ ? split_host_->last_error() : central_host_->last_error();
+}
+
+}  // namespace qlio::pipeline
