@@ -67,7 +67,7 @@ bool BitReader::read_bits(int n, uint64_t& out) {
     const int take = left < avail ? left : avail;
     const uint8_t byte = bytes_[bit_pos_ / 8];
     const uint64_t chunk = (static_cast<uint64_t>(byte) >> (avail - take)) & ((1u << take) - 1);
-    v = (take == 64 ? 0 : (v << take)) | chunk;
+    v = (v << take) | chunk;  // take <= 8
     left -= take;
     bit_pos_ += static_cast<std::size_t>(take);
   }

@@ -41,6 +41,8 @@ void write_pose(BitWriter& w, const Eigen::Isometry3d& T, std::string_view type,
   for (int i = 0; i < 3; ++i) w.write_f64(T.translation()[i]);
 }
 
+// The grouped stream Z^q of paper eq. (compressed_stragy): per rQ bucket its key b(n^q_k), then
+// the members b(z^q, p^q); the member count (implicit in the paper) is Elias-gamma coded.
 void write_quantized(BitWriter& w, const Measurements& m, const QuantizerParams& params) {
   constexpr std::string_view kType = "MEASUREMENTS";
   if (!m.floats.empty()) reject(kType, "float measurements with the quantized encoding");

@@ -144,7 +144,9 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
     EXPECT_TRUE(equivalent(c.message, *r.message)) << to_string(c.message.header.type);
   }
   const Bytes bytes = encode(make(response), {});
-  const auto& got = std::get<PoseResponse>(decode(bytes, {}).message->body);
+  const DecodeResult decoded = decode(bytes, {});
+  ASSERT_TRUE(decoded) << decoded.error;
+  const auto& got = std::get<PoseResponse>(decoded.message->body);
   EXPECT_EQ(got.t_k, response.t_k);
   EXPECT_EQ(got.t_prev, response.t_prev);
   expect_same_pose(response.T_prev_k, got.T_prev_k);
