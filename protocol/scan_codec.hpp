@@ -46,10 +46,13 @@ struct ScanCodecConfig {
 ///   u32 n | Draco point-cloud buffer (draco::Encoder) with POSITION (f32 x3, quantized to
 ///   draco_quantization_bits over the scan's bounding cube: |error| <= cube side / (2 (2^b - 1))
 ///   per axis) and one GENERIC f32 attribute for t (quantized to draco_time_quantization_bits
-///   over the scan's time span, or raw when 0). Draco picks the method (with two attributes,
-///   Draco 1.5.5 picks its kd-tree encoder at speed < 10). The decoded point order need not match
-///   the encoded one (kd-tree reorders); nothing downstream depends on it. At most kMaxScanPoints;
-///   the decoder checks n against the Draco header's point count before Draco allocates for it.
+///   over the scan's time span, or raw when 0). Draco picks the method: its kd-tree encoder for
+///   speed < 10, its sequential encoder at 10 (on a time-sorted ~36k-point OS1-128 sweep at 8 bits
+///   the sequential one was both smaller and faster, bench/scan_codec_bench.cpp). The decoded
+///   point order need not match the encoded one (kd-tree reorders); each point keeps its time, but
+///   callers must not rely on the order. At most kMaxScanPoints; the decoder checks n against the
+///   Draco header's point count before Draco allocates for it. Draco has no checksum: a corrupted
+///   payload may decode into wrong points (integrity is the link's job).
 ///
 /// Throws std::invalid_argument for out-of-range Draco options, more than kMaxScanPoints Draco
 /// points or a non-finite point (kInt8MinMax and kDraco), and std::runtime_error if Draco fails to
