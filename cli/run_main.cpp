@@ -13,6 +13,7 @@ int run_main(int argc, char** argv) {
   add_eval_command(app);
   add_inspect_command(app);
   add_run_command(app);
+  add_sweep_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
