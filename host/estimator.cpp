@@ -57,4 +57,10 @@ UpdateResult Estimator::update(const MeasurementModel& model) {
   return result;
 }
 
+UpdateResult Estimator::apply_update(const std::function<UpdateResult(Belief&)>& update) {
+  const UpdateResult result = update(belief_);
+  if (result.applied) record_pose();
+  return result;
+}
+
 }  // namespace qlio::host

@@ -1,5 +1,6 @@
 #pragma once
 
+#include <functional>
 #include <optional>
 
 #include "common/sensor_data.hpp"
@@ -36,6 +37,9 @@ class Estimator {
 
   /// Runs the iterated update at the current time and records the posterior in the history.
   UpdateResult update(const MeasurementModel& model);
+  /// Runs any update (e.g. quantized_update) on the belief at the current time and records the
+  /// posterior in the history when it reports applied.
+  UpdateResult apply_update(const std::function<UpdateResult(Belief&)>& update);
 
   bool initialized() const { return initialized_; }
   common::Stamp stamp() const { return stamp_; }
