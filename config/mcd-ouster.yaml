@@ -51,5 +51,5 @@ qlio:
   r_thr_m: 0.08            # residual range |z| < r_thr (the authors' gate: 2 x thr)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
   ds0_m: 0.4               # rQ resampling base voxel ds_0
-  alpha: 1.2               # rQ resampling distance penalty
+  alpha: 4.5               # rQ resampling distance penalty (paper: 1.2; 4.5 keeps a scan within 1500 B)
   seed: 1                  # rQ resampling pick
