@@ -31,6 +31,7 @@ struct SweepOptions {
   std::vector<std::string> sensors = {"ouster", "livox"};
   double duration_s = 60.0;
   std::string link = "spi:10M";
+  std::vector<int> lp_values = {3, 4, 5, 6, 7, 8, 9, 10, 11, 12};  ///< Table V columns
   int jobs = 1;
   bool emit_jobs = false;
   bool collect_only = false;
@@ -141,7 +142,7 @@ std::vector<Job> build_jobs(const SweepOptions& o) {
         }
       }
       if (tables.count("lp") && sensor == "ouster") {
-        for (int lp = 3; lp <= 12; ++lp) {
+        for (const int lp : o.lp_values) {
           for (const bool rs : {false, true}) {
             add([&] {
               Job j = base;
@@ -341,13 +342,14 @@ std::string lp_table(const Tables& t) {
       "### Table V: ATE m/deg and bits per measurement by l_p (OS1-128, l_n=3, l_z=2)\n\n| seq | "
       "rQrs";
   std::string rule = "|---|---";
-  for (int lp = 3; lp <= 12; ++lp) md += fmt::format(" | l_p={}", lp), rule += "|---";
+  const auto& lps = t.options().lp_values;
+  for (const int lp : lps) md += fmt::format(" | l_p={}", lp), rule += "|---";
   md += " |\n" + rule + "|\n";
   std::map<std::pair<bool, int>, std::vector<Result>> per;
   for (const auto& seq : t.sequences()) {
     for (const bool rs : {false, true}) {
       std::string row = fmt::format("| {} | {}", seq, rs ? "w/" : "w/o");
-      for (int lp = 3; lp <= 12; ++lp) {
+      for (const int lp : lps) {
         Job j{"ouster", seq};
         j.l_p = lp;
         j.resample = rs;
@@ -362,7 +364,7 @@ std::string lp_table(const Tables& t) {
     std::string ours = fmt::format("| bits/meas. (ours) | {}", rs ? "w/" : "w/o");
     std::string paper = fmt::format("| bits/meas. (paper's count) | {}", rs ? "w/" : "w/o");
     std::string bytes = fmt::format("| bytes/scan mean/max | {}", rs ? "w/" : "w/o");
-    for (int lp = 3; lp <= 12; ++lp) {
+    for (const int lp : lps) {
       const auto& v = per[{rs, lp}];
       double b = 0, p = 0, by = 0, bm = 0;
       for (const auto& r : v) b += r.bits_per_meas, p += r.paper_bits, by += r.bytes;
@@ -493,6 +495,9 @@ void add_sweep_command(CLI::App& app) {
       ->check(CLI::Range(1.0, 3600.0))
       ->capture_default_str();
   cmd->add_option("--link", o->link, "Link of every run")->capture_default_str();
+  cmd->add_option("--lp-values", o->lp_values, "l_p values of the l_p table")
+      ->check(CLI::Range(1, 16))
+      ->delimiter(',');
   cmd->add_option("-j,--jobs", o->jobs, "Runs at a time")->check(CLI::Range(1, 256));
   cmd->add_flag("--emit-jobs", o->emit_jobs,
                 "Print the runs still to do, one shell command per line (for GNU parallel), and "
