@@ -12,7 +12,8 @@ namespace qlio::host {
 enum class QuantizedUpdateMethod {
   kQmap,      ///< the paper's quantized MAP (Sec. III-C, eq_QMAP), optionally Newton-refined
   kMidpoint,  ///< naive baseline: midpoint dequantization, R = sigma^2 + width^2 / 12
-  kGaussian,  ///< float residuals (z_lo == z_hi): the plain Gaussian update
+  kGaussian,  ///< float residuals (z_lo == z_hi): the Gaussian update, R = sigma^2 (an interval
+              ///< is taken at its midpoint, without the width inflation)
 };
 
 /// One measurement of scan k as the host receives it. The co-processor evaluated the residual
