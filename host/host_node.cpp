@@ -78,6 +78,7 @@ std::vector<Bytes> HostNode::answer_ready() {
     }
     out.push_back(encode(response, request.scan_id));
     awaiting_ = request;
+    awaiting_->T_world_body_prior = T_world_body_k;
   }
   return out;
 }
@@ -135,9 +136,19 @@ Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t
   const double t_dequantized = now();
   QuantizedUpdateConfig update = config_.update;
   if (!measurements.floats.empty()) update.method = QuantizedUpdateMethod::kGaussian;
-  const UpdateResult result = filter_.update_at(measurements.t_k, [&](Belief& belief) {
-    return quantized_update(belief, residuals, update);
-  });
+  UpdateResult result;
+  try {
+    result = filter_.update_at(measurements.t_k, [&](Belief& belief) {
+      return quantized_update(belief, residuals, update);
+    });
+  } catch (const std::exception& e) {
+    // Too late for the IMU buffer (or a bad measurement): the scan is not fused, and the
+    // co-processor inserts it with the pose it associated at, so that the pipeline goes on.
+    reject(fmt::format("host: scan {} not fused: {}", message.header.scan_id, e.what()));
+    const Eigen::Isometry3d T_prior = awaiting_->T_world_body_prior;
+    awaiting_.reset();
+    return encode(protocol::StateUpdate{measurements.t_k, T_prior}, message.header.scan_id);
+  }
   report.decode_ms = 1e3 * (decode_s + t_dequantized - t0);  // message decode + dequantization
   report.update_ms = 1e3 * (now() - t_dequantized);
   report.applied = result.applied;

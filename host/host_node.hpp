@@ -68,6 +68,7 @@ class HostNode {
   struct Request {
     uint32_t scan_id = 0;
     common::Stamp t_k;
+    Eigen::Isometry3d T_world_body_prior = Eigen::Isometry3d::Identity();  ///< as answered
   };
 
   Bytes encode(protocol::Body body, uint32_t scan_id);
