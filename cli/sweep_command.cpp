@@ -33,6 +33,7 @@ struct SweepOptions {
   std::string link = "spi:10M";
   std::vector<int> lp_values = {3, 4, 5, 6, 7, 8, 9, 10, 11, 12};  ///< Table V columns
   int jobs = 1;
+  bool bags = true;  ///< simulate each sequence once into DIR/bags/ and run on the bags
   bool emit_jobs = false;
   bool collect_only = false;
   std::string qlio_binary;  ///< empty: this executable
@@ -56,22 +57,31 @@ std::string profile_of(const std::string& sensor) {
   return sensor == "livox" ? "mcd-livox" : "mcd-ouster";
 }
 
+std::filesystem::path bag_dir(const SweepOptions& o, const std::string& sensor,
+                              const std::string& sequence) {
+  return std::filesystem::path(o.out_dir) / "bags" / (sensor + "-" + sequence);
+}
+
 std::vector<std::string> run_args(const Job& job, const SweepOptions& o) {
   std::vector<std::string> a = {"run",
                                 "--mode",
                                 job.mode,
                                 "--link",
                                 o.link,
-                                "--source",
-                                "sim:" + job.sequence,
                                 "--profile",
                                 profile_of(job.sensor),
-                                "--duration",
-                                fmt::format("{}", o.duration_s),
                                 "--out",
                                 (std::filesystem::path(o.out_dir) / "runs" / job.key()).string(),
                                 "--quiet",
                                 "--zero-compute"};
+  if (o.bags) {
+    const auto dir = bag_dir(o, job.sensor, job.sequence);
+    a.insert(a.end(), {"--source", "bag:" + (dir / (job.sequence + ".bag")).string(), "--gt",
+                       (dir / "pose_inW.csv").string()});
+  } else {
+    a.insert(a.end(),
+             {"--source", "sim:" + job.sequence, "--duration", fmt::format("{}", o.duration_s)});
+  }
   if (job.quantized()) {
     a.insert(a.end(),
              {"--lp", std::to_string(job.l_p), "--ln", std::to_string(job.l_n), "--lz",
@@ -187,6 +197,31 @@ std::string this_executable() {
 
 std::filesystem::path summary_path(const SweepOptions& o, const Job& job) {
   return std::filesystem::path(o.out_dir) / "runs" / job.key() / "summary.json";
+}
+
+/// Simulates every (sensor, sequence) the jobs use into DIR/bags/ once (kept across sweeps: the
+/// bag's own sim_summary.json must match the duration).
+void make_bags(const SweepOptions& o, const std::vector<Job>& jobs) {
+  const std::string binary = o.qlio_binary.empty() ? this_executable() : o.qlio_binary;
+  std::set<std::pair<std::string, std::string>> done;
+  for (const auto& job : jobs) {
+    if (!done.insert({job.sensor, job.sequence}).second) continue;
+    const auto dir = bag_dir(o, job.sensor, job.sequence);
+    const auto marker = dir / fmt::format("complete-{}s", o.duration_s);
+    if (std::filesystem::exists(marker)) continue;
+    std::filesystem::create_directories(dir);
+    std::cerr << fmt::format("qlio sweep: simulating {} {} ({} s) into {}\n", job.sensor,
+                             job.sequence, o.duration_s, dir.string());
+    const std::string cmd =
+        command_line(binary,
+                     {"sim", "--sequence", job.sequence, "--sensor", job.sensor, "--duration",
+                      fmt::format("{}", o.duration_s), "--out", dir.string(), "--json"}) +
+        " > " + shell_quote((dir / "sim.json").string()) + " 2> /dev/null";
+    if (std::system(cmd.c_str()) != 0) {
+      throw common::InputError(fmt::format("simulating {} {} failed", job.sensor, job.sequence));
+    }
+    std::ofstream(marker) << "ok\n";
+  }
 }
 
 void run_jobs(const SweepOptions& o, const std::vector<Job>& jobs) {
@@ -460,6 +495,7 @@ void sweep(const SweepOptions& o) {
     }
   }
   const std::vector<Job> jobs = build_jobs(o);
+  if (o.bags && !o.collect_only) make_bags(o, jobs);
   if (o.emit_jobs) {
     const std::string binary = o.qlio_binary.empty() ? "qlio" : o.qlio_binary;
     for (const auto& job : jobs) {
@@ -502,6 +538,8 @@ void add_sweep_command(CLI::App& app) {
   cmd->add_flag("--emit-jobs", o->emit_jobs,
                 "Print the runs still to do, one shell command per line (for GNU parallel), and "
                 "exit; then `qlio sweep --collect` with the same options");
+  cmd->add_flag("!--no-bags", o->bags,
+                "Simulate in every run instead of simulating each sequence once into DIR/bags/");
   cmd->add_flag("--collect", o->collect_only, "Only collect the finished runs into the tables");
   cmd->add_option("--qlio", o->qlio_binary, "The qlio binary the runs use (default: this one)");
   cmd->callback([o] { sweep(*o); });
