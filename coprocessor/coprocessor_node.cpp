@@ -57,12 +57,8 @@ Coprocessor::Coprocessor(const CoprocessorConfig& config, Clock clock)
 }
 
 Bytes Coprocessor::encode(protocol::Body body, uint32_t scan_id) {
-  protocol::Message message;
-  message.header.type = protocol::type_of(body);
-  message.header.seq = seq_++;
-  message.header.scan_id = scan_id;
-  message.body = std::move(body);
-  return protocol::encode(message, config_.quantizer);
+  return protocol::encode(protocol::make_message(std::move(body), seq_++, scan_id),
+                          config_.quantizer);
 }
 
 Bytes Coprocessor::handshake() { return encode(protocol::Handshake{config_.quantizer}, 0); }

@@ -35,12 +35,8 @@ HostNode::HostNode(const HostNodeConfig& config, Clock clock)
     : config_(config), clock_(std::move(clock)), filter_(config.estimator) {}
 
 Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
-  protocol::Message message;
-  message.header.type = protocol::type_of(body);
-  message.header.seq = seq_++;
-  message.header.scan_id = scan_id;
-  message.body = std::move(body);
-  return protocol::encode(message, params_ ? *params_ : protocol::QuantizerParams{});
+  return protocol::encode(protocol::make_message(std::move(body), seq_++, scan_id),
+                          params_ ? *params_ : protocol::QuantizerParams{});
 }
 
 void HostNode::reject(std::string error) {

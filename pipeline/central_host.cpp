@@ -89,9 +89,7 @@ std::vector<Bytes> CentralHost::on_message(std::span<const uint8_t> bytes) {
   const protocol::Message& message = *decoded.message;
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
     params_ = handshake->params;
-    protocol::Message ack{
-        {protocol::kProtocolVersion, protocol::MessageType::kHandshake, seq_++, 0}, *handshake};
-    return {protocol::encode(ack, params_)};
+    return {protocol::encode(protocol::make_message(*handshake, seq_++, 0), params_)};
   }
   const auto* data = std::get_if<protocol::ScanData>(&message.body);
   if (!data) {

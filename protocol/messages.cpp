@@ -51,4 +51,13 @@ MessageType type_of(const Body& body) {
       body);
 }
 
+Message make_message(Body body, uint16_t seq, uint32_t scan_id) {
+  Message message;
+  message.header.type = type_of(body);
+  message.header.seq = seq;
+  message.header.scan_id = scan_id;
+  message.body = std::move(body);
+  return message;
+}
+
 }  // namespace qlio::protocol

@@ -153,4 +153,7 @@ struct Message {
 /// The type a body carries.
 MessageType type_of(const Body& body);
 
+/// A message with the current version, the body's type, and the sender's sequence number.
+Message make_message(Body body, uint16_t seq, uint32_t scan_id);
+
 }  // namespace qlio::protocol
