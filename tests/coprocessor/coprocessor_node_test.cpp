@@ -1,0 +1,689 @@
+#include "coprocessor/coprocessor_node.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <functional>
+#include <map>
+#include <random>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "common/geometry.hpp"
+#include "coprocessor/plane_association.hpp"
+#include "coprocessor/preprocess.hpp"
+#include "coprocessor/undistort.hpp"
+#include "coprocessor/voxel_downsample.hpp"
+#include "protocol/codec.hpp"
+#include "protocol/quantizer.hpp"
+#include "protocol/scan_codec.hpp"
+
+namespace qlio::coprocessor {
+namespace {
+
+using common::Stamp;
+using protocol::MessageType;
+
+// ---------------------------------------------------------------------------------------------
+// Wire helpers: what the host would send, and decoding what the co-processor sent.
+
+Bytes host_message(protocol::Body body, uint32_t scan_id, const protocol::QuantizerParams& params,
+                   uint16_t seq = 0) {
+  protocol::Message message;
+  message.header.type = protocol::type_of(body);
+  message.header.seq = seq;
+  message.header.scan_id = scan_id;
+  message.body = std::move(body);
+  return protocol::encode(message, params);
+}
+
+/// Decodes one message or throws (a test failure with the decoder's error).
+protocol::Message decoded(const Bytes& bytes, const protocol::QuantizerParams& params) {
+  protocol::DecodeResult result = protocol::decode(bytes, params);
+  if (!result) throw std::runtime_error("decode failed: " + result.error);
+  return *result.message;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The scene: a closed room 14 x 10 x 5 m, rotated so that no wall normal has a component near a
+// boundary of the 3-bit rQ axis codes (multiples of 0.25) or near 0 (so the canonical sign and
+// the bucket key of each wall are unambiguous), and whose walls do not pass through the origin.
+
+const Eigen::Matrix3d& room_rotation() {
+  static const Eigen::Matrix3d R = common::so3_exp(Eigen::Vector3d(-0.44, -0.01, -0.41));
+  return R;
+}
+const Eigen::Vector3d kRoomCentre(1.0, 0.5, 0.3);
+const Eigen::Vector3d kRoomHalf(7.0, 5.0, 2.5);
+
+/// The canonical unit normal of the walls orthogonal to room axis `axis` (world frame).
+Eigen::Vector3d wall_normal(int axis) {
+  Eigen::Vector3d u = room_rotation().col(axis);
+  double z = 0.0;
+  protocol::canonical_normal(u, z);
+  return u;
+}
+
+/// Points on the six walls (world frame): a grid of `spacing_m` jittered in the wall plane by up
+/// to `jitter_m`, kept `margin_m` away from the wall edges.
+std::vector<Eigen::Vector3d> room_points(double spacing_m, double jitter_m, double margin_m,
+                                         uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> jitter(-jitter_m, jitter_m);
+  std::vector<Eigen::Vector3d> points;
+  for (int axis = 0; axis < 3; ++axis) {
+    const int a = (axis + 1) % 3, b = (axis + 2) % 3;
+    const double a_max = kRoomHalf[a] - margin_m, b_max = kRoomHalf[b] - margin_m;
+    const int na = static_cast<int>(std::floor(2.0 * a_max / spacing_m + 1e-9));
+    const int nb = static_cast<int>(std::floor(2.0 * b_max / spacing_m + 1e-9));
+    for (double side : {-1.0, 1.0}) {
+      for (int ia = 0; ia <= na; ++ia) {
+        for (int ib = 0; ib <= nb; ++ib) {
+          Eigen::Vector3d p_room;
+          p_room[axis] = side * kRoomHalf[axis];
+          p_room[a] = std::clamp(-a_max + ia * spacing_m + jitter(rng), -a_max, a_max);
+          p_room[b] = std::clamp(-b_max + ib * spacing_m + jitter(rng), -b_max, b_max);
+          points.push_back(room_rotation() * p_room + kRoomCentre);
+        }
+      }
+    }
+  }
+  return points;
+}
+
+/// Distance of a world point from the nearest wall of the room, and that wall's axis.
+std::pair<double, int> wall_distance(const Eigen::Vector3d& p_world) {
+  const Eigen::Vector3d p_room = room_rotation().transpose() * (p_world - kRoomCentre);
+  double best = 1e9;
+  int best_axis = -1;
+  for (int axis = 0; axis < 3; ++axis) {
+    const double d = std::abs(std::abs(p_room[axis]) - kRoomHalf[axis]);
+    if (d < best) best = d, best_axis = axis;
+  }
+  return {best, best_axis};
+}
+
+constexpr int64_t kScanPeriod_ns = 100'000'000;  // 10 Hz
+const Stamp kT1 = Stamp::from_ns(10'000'000'000);
+const Stamp kT2 = kT1.plus_ns(kScanPeriod_ns);
+
+/// A sweep from end - 100 ms to end of the world points, point j seen at a pseudo-random time in
+/// the sweep from the LiDAR pose T_world_lidar_at(t - end).
+common::LidarScan make_scan(const std::vector<Eigen::Vector3d>& p_world, Stamp end,
+                            const std::function<Eigen::Isometry3d(double)>& T_world_lidar_at) {
+  common::LidarScan scan;
+  scan.start = end.plus_ns(-kScanPeriod_ns);
+  scan.end = end;
+  for (std::size_t j = 0; j < p_world.size(); ++j) {
+    common::LidarPoint point;
+    point.offset_ns = static_cast<uint32_t>((j * 2654435761ull) % (kScanPeriod_ns + 1));
+    const double t_rel_end_s = (static_cast<double>(point.offset_ns) - kScanPeriod_ns) * 1e-9;
+    point.p_lidar = (T_world_lidar_at(t_rel_end_s).inverse() * p_world[j]).cast<float>();
+    point.range_mm = static_cast<uint32_t>(1e3 * point.p_lidar.norm());
+    scan.points.push_back(point);
+  }
+  return scan;
+}
+
+/// The body pose at t_rel_end in the body frame at the end of a sweep that moved by T_prev_k over
+/// dt_s, at constant velocity: SLERP of the rotation and linear translation from T_prev_k^-1 at
+/// -dt to identity at 0 (written independently of coprocessor/undistort.cpp).
+Eigen::Isometry3d end_body(const Eigen::Isometry3d& T_prev_k, double dt_s, double t_rel_end_s) {
+  const Eigen::Isometry3d start = T_prev_k.inverse();
+  const double a = (t_rel_end_s + dt_s) / dt_s;
+  const Eigen::Quaterniond q =
+      Eigen::Quaterniond(start.linear()).slerp(a, Eigen::Quaterniond::Identity());
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = q.toRotationMatrix();
+  T.translation() = (1.0 - a) * start.translation();
+  return T;
+}
+
+/// One accepted association as the measurements should carry it.
+struct Expected {
+  uint32_t key = 0;
+  double z_m = 0.0;              ///< canonical signed residual
+  Eigen::Vector3d normal_world;  ///< canonical unit normal
+  Eigen::Vector3d p_lidar;
+};
+
+/// The two-scan scenario. Scan 1 (at kT1, sensor at rest at T1_) builds the map; scan 2 (at kT2,
+/// the body moved by T_rel_ during the sweep) is associated with it. The host's pose response for
+/// scan 2 gets the relative motion right but its previous posterior off by dp_world_, so every
+/// scan-2 point lands dp_world_ from its wall and the canonical residual is u . dp_world_.
+class CoprocessorRoom : public ::testing::Test {
+ protected:
+  CoprocessorRoom() {
+    config_.T_body_lidar = common::make_pose(common::so3_exp(Eigen::Vector3d(0.02, -0.03, 0.05)),
+                                             Eigen::Vector3d(0.1, -0.05, 0.2));
+    config_.resample.enabled = false;
+    T1_ = common::make_pose(common::so3_exp(Eigen::Vector3d(0.05, -0.02, 0.4)),
+                            kRoomCentre + room_rotation() * Eigen::Vector3d(0.5, -0.4, 0.2));
+    T_rel_ = common::make_pose(common::so3_exp(Eigen::Vector3d(0.01, 0.02, 0.08)),
+                               Eigen::Vector3d(0.4, 0.15, -0.05));
+    dp_world_ = room_rotation() * Eigen::Vector3d(0.03, -0.02, 0.01);
+    const Eigen::Isometry3d T_bl = config_.T_body_lidar;
+    scan1_ = make_scan(room_points(0.15, 0.0, 0.5, 1), kT1, [&](double) { return T1_ * T_bl; });
+    const Eigen::Isometry3d T2 = T1_ * T_rel_;
+    scan2_ = make_scan(room_points(0.3, 0.1, 1.5, 2), kT2, [&](double t_rel_end_s) {
+      return T2 * end_body(T_rel_, kScanPeriod_ns * 1e-9, t_rel_end_s) * T_bl;
+    });
+  }
+
+  const protocol::QuantizerParams& params() const { return config_.quantizer; }
+
+  Bytes ack() const { return host_message(protocol::Handshake{params()}, 0, params()); }
+
+  protocol::PoseResponse response1() const {
+    protocol::PoseResponse r;
+    r.t_k = kT1;
+    r.t_prev = kT1;
+    r.T_world_body_prev = T1_;
+    return r;
+  }
+  protocol::PoseResponse response2() const {
+    protocol::PoseResponse r;
+    r.t_k = kT2;
+    r.t_prev = kT1;
+    r.T_prev_k = T_rel_;
+    r.T_world_body_prev = Eigen::Translation3d(dp_world_) * T1_;
+    return r;
+  }
+
+  /// The preprocessed, undistorted (with the motion a pose response describes) and downsampled
+  /// scan, recomputed from the library stages.
+  std::vector<Eigen::Vector3f> front_end(const common::LidarScan& scan,
+                                         const protocol::PoseResponse& pose) const {
+    TimedCloud cloud = preprocess(scan, config_.preprocess);
+    IntraScanMotion motion;
+    const double dt_s = pose.t_prev.sec_since(pose.t_k);
+    if (dt_s < 0.0) motion.push_back({dt_s, pose.T_prev_k.inverse()});
+    motion.push_back({0.0, Eigen::Isometry3d::Identity()});
+    undistort(cloud, motion, config_.T_body_lidar);
+    std::vector<Eigen::Vector3f> out;
+    for (const TimedPoint& p : voxel_downsample(cloud, config_.scan_voxel_m))
+      out.push_back(p.p_lidar);
+    return out;
+  }
+
+  /// Recomputes scan 2's measurements: the map from scan 1 inserted at the (decoded) state update
+  /// pose, the PlaneAssociator's matches at the pose response's pose, gated |z| < r_thr, with the
+  /// canonical normal and its bucket key; in match (= point index) order.
+  std::vector<Expected> expected_scan2(const Eigen::Isometry3d& T_world_body1,
+                                       const protocol::PoseResponse& pose2,
+                                       std::size_t* matches_out = nullptr) const {
+    LocalMap map(config_.map);
+    const Eigen::Isometry3f T_world_lidar1 = (T_world_body1 * config_.T_body_lidar).cast<float>();
+    std::vector<Eigen::Vector3f> p_world;
+    for (const auto& p : front_end(scan1_, response1())) p_world.push_back(T_world_lidar1 * p);
+    map.add_points(p_world);
+    PlaneAssociator associator(config_.association);
+    associator.reset(front_end(scan2_, pose2));
+    const Eigen::Isometry3d T_world_lidar =
+        pose2.T_world_body_prev * pose2.T_prev_k * config_.T_body_lidar;
+    const std::vector<PlaneMatch> matches = associator.associate(map, T_world_lidar, true);
+    if (matches_out) *matches_out = matches.size();
+    const protocol::Quantizer quantizer(params());
+    std::vector<Expected> out;
+    for (const PlaneMatch& m : matches) {
+      if (!quantizer.accepts_residual(m.residual_m)) continue;
+      Expected e;
+      e.normal_world = m.normal_world;
+      e.z_m = m.residual_m;
+      protocol::canonical_normal(e.normal_world, e.z_m);
+      e.key = quantizer.bucket_key(e.normal_world);
+      e.p_lidar = m.p_lidar;
+      out.push_back(e);
+    }
+    return out;
+  }
+
+  /// Links, runs scan 1 through (empty map) and its state update, sends scan 2 and its pose
+  /// response; returns scan 2's MEASUREMENTS message.
+  protocol::Message run_two_scans(Coprocessor& node) {
+    node.on_message(ack());
+    EXPECT_TRUE(node.linked());
+    EXPECT_EQ(node.on_scan(scan1_).size(), 1u);
+    EXPECT_EQ(node.on_message(host_message(response1(), 1, params())).size(), 1u);
+    EXPECT_TRUE(
+        node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, 1, params())).empty());
+    EXPECT_EQ(node.take_reports().size(), 1u) << "scan 1";
+    EXPECT_EQ(node.on_scan(scan2_).size(), 1u);
+    const std::vector<Bytes> out = node.on_message(host_message(response2(), 2, params()));
+    EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+    if (out.size() != 1) throw std::runtime_error("no MEASUREMENTS for scan 2");
+    return decoded(out.front(), params());
+  }
+
+  /// The decoded form of a pose as it crossed the link (a quaternion).
+  Eigen::Isometry3d over_the_wire(const Eigen::Isometry3d& T) const {
+    const auto m = decoded(host_message(protocol::StateUpdate{kT1, T}, 1, params()), params());
+    return std::get<protocol::StateUpdate>(m.body).T_world_body;
+  }
+  protocol::PoseResponse over_the_wire(const protocol::PoseResponse& r) const {
+    return std::get<protocol::PoseResponse>(decoded(host_message(r, 2, params()), params()).body);
+  }
+
+  CoprocessorConfig config_;
+  Eigen::Isometry3d T1_, T_rel_;
+  Eigen::Vector3d dp_world_;
+  common::LidarScan scan1_, scan2_;
+};
+
+TEST_F(CoprocessorRoom, HandshakeCarriesTheConfiguredParameters) {
+  config_.quantizer.l_p = 10;
+  config_.quantizer.l_z = 3;
+  config_.quantizer.r_thr_m = 0.05;
+  config_.quantizer.mode = protocol::RqMode::kResidualVector;
+  Coprocessor node(config_);
+  const protocol::Message m = decoded(node.handshake(), protocol::QuantizerParams{});
+  EXPECT_EQ(m.header.type, MessageType::kHandshake);
+  EXPECT_EQ(m.header.scan_id, 0u);
+  ASSERT_TRUE(std::holds_alternative<protocol::Handshake>(m.body));
+  EXPECT_EQ(std::get<protocol::Handshake>(m.body).params, config_.quantizer);
+  EXPECT_NE(std::get<protocol::Handshake>(m.body).params, protocol::QuantizerParams{});
+  EXPECT_FALSE(node.linked());
+}
+
+TEST_F(CoprocessorRoom, NothingIsSentBeforeTheAckAndOtherParametersAreRejected) {
+  Coprocessor node(config_);
+  EXPECT_TRUE(node.on_scan(scan1_).empty());
+  EXPECT_TRUE(node.on_scan(scan2_).empty());
+  EXPECT_EQ(node.scans_before_link(), 2);
+  EXPECT_FALSE(node.linked());
+
+  protocol::QuantizerParams other = params();
+  other.l_z = 3;
+  EXPECT_TRUE(node.on_message(host_message(protocol::Handshake{other}, 0, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), 1);
+  EXPECT_NE(node.last_error().find("quantizer parameters"), std::string::npos) << node.last_error();
+  EXPECT_FALSE(node.linked());
+  EXPECT_TRUE(node.on_scan(scan1_).empty()) << "still not linked";
+  EXPECT_EQ(node.scans_before_link(), 3);
+  // A pose response for a scan that was dropped before the link is unknown.
+  EXPECT_TRUE(node.on_message(host_message(response1(), 1, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), 2);
+
+  EXPECT_TRUE(node.on_message(ack()).empty());
+  EXPECT_TRUE(node.linked());
+  EXPECT_EQ(node.rejected_messages(), 2);
+  const std::vector<Bytes> out = node.on_scan(scan1_);
+  ASSERT_EQ(out.size(), 1u);
+  const protocol::Message m = decoded(out[0], params());
+  EXPECT_EQ(m.header.type, MessageType::kPoseRequest);
+  EXPECT_EQ(node.scans_before_link(), 3);
+  EXPECT_TRUE(node.take_reports().empty());
+}
+
+TEST_F(CoprocessorRoom, PoseRequestMeasurementsStateUpdateInOrder) {
+  Coprocessor node(config_);
+  node.on_message(ack());
+
+  // Scan 1: one POSE_REQUEST(t_k = scan end).
+  std::vector<Bytes> out = node.on_scan(scan1_);
+  ASSERT_EQ(out.size(), 1u);
+  protocol::Message m = decoded(out[0], params());
+  ASSERT_EQ(m.header.type, MessageType::kPoseRequest);
+  EXPECT_EQ(std::get<protocol::PoseRequest>(m.body).t_k, scan1_.end);
+  const uint32_t id1 = m.header.scan_id;
+  EXPECT_NE(id1, 0u);
+
+  // Its pose response: one MEASUREMENTS, no groups (the map is empty).
+  out = node.on_message(host_message(response1(), id1, params()));
+  ASSERT_EQ(out.size(), 1u);
+  const std::size_t measurements1_bytes = out[0].size();
+  m = decoded(out[0], params());
+  ASSERT_EQ(m.header.type, MessageType::kMeasurements);
+  EXPECT_EQ(m.header.scan_id, id1);
+  const auto& empty = std::get<protocol::Measurements>(m.body);
+  EXPECT_EQ(empty.t_k, kT1);
+  EXPECT_TRUE(empty.groups.empty());
+  EXPECT_TRUE(empty.floats.empty());
+  EXPECT_EQ(node.map().point_count(), 0u);
+  EXPECT_TRUE(node.take_reports().empty()) << "the report comes with the state update";
+
+  // Scan 2 before scan 1's state update: its request goes out, its response is held.
+  out = node.on_scan(scan2_);
+  ASSERT_EQ(out.size(), 1u);
+  m = decoded(out[0], params());
+  ASSERT_EQ(m.header.type, MessageType::kPoseRequest);
+  EXPECT_EQ(std::get<protocol::PoseRequest>(m.body).t_k, scan2_.end);
+  const uint32_t id2 = m.header.scan_id;
+  EXPECT_NE(id2, id1);
+  EXPECT_TRUE(node.on_message(host_message(response2(), id2, params())).empty()) << "held";
+  EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+
+  // Scan 1's state update: the map gets scan 1's downsampled points, and the held response of
+  // scan 2 is processed now.
+  out = node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id1, params()));
+  const std::size_t down1 = front_end(scan1_, response1()).size();
+  ASSERT_GT(down1, 1000u);
+  EXPECT_EQ(node.map().point_count(), down1);
+  std::vector<CoprocessorScanReport> reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].scan_id, id1);
+  EXPECT_EQ(reports[0].t_k, kT1);
+  EXPECT_EQ(reports[0].points_in, scan1_.points.size());
+  EXPECT_EQ(reports[0].points_preprocessed, scan1_.points.size());
+  EXPECT_EQ(reports[0].points_downsampled, down1);
+  EXPECT_EQ(reports[0].points_inserted, down1);
+  EXPECT_EQ(reports[0].map_points, down1);
+  EXPECT_EQ(reports[0].measurements, 0u);
+  EXPECT_EQ(reports[0].groups, 0u);
+  EXPECT_EQ(reports[0].message_bytes, measurements1_bytes);
+  EXPECT_TRUE(node.take_reports().empty());
+
+  ASSERT_EQ(out.size(), 1u);
+  m = decoded(out[0], params());
+  ASSERT_EQ(m.header.type, MessageType::kMeasurements);
+  EXPECT_EQ(m.header.scan_id, id2);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  EXPECT_EQ(meas.t_k, kT2);
+  EXPECT_FALSE(meas.groups.empty());
+
+  // Scan 2's state update: inserted, reported.
+  out = node.on_message(host_message(protocol::StateUpdate{kT2, T1_ * T_rel_}, id2, params()));
+  EXPECT_TRUE(out.empty());
+  reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].scan_id, id2);
+  EXPECT_EQ(reports[0].measurements, protocol::measurement_count(meas));
+  EXPECT_EQ(reports[0].groups, meas.groups.size());
+  EXPECT_GT(reports[0].map_points, down1);
+  EXPECT_EQ(reports[0].map_points, node.map().point_count());
+  EXPECT_EQ(reports[0].map_points, down1 + reports[0].points_inserted);
+  EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+}
+
+TEST_F(CoprocessorRoom, QuantizedMeasurementsMatchAnIndependentRecomputation) {
+  Coprocessor node(config_);
+  const protocol::Message m = run_two_scans(node);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  EXPECT_TRUE(meas.floats.empty());
+
+  std::size_t match_count = 0;
+  const std::vector<Expected> expected =
+      expected_scan2(over_the_wire(T1_), over_the_wire(response2()), &match_count);
+  const std::size_t down2 = front_end(scan2_, over_the_wire(response2())).size();
+  ASSERT_GT(down2, 1000u);
+  EXPECT_GT(expected.size(), down2 * 9 / 10) << "nearly every point lies on a wall of the map";
+
+  // Geometry, independent of the association code: every match is on one of the room's walls
+  // (after undistortion with the true motion), its canonical normal is that wall's, and its
+  // residual is the posterior's error dp along it.
+  const Eigen::Isometry3d T2 = T1_ * T_rel_;
+  for (const Expected& e : expected) {
+    const auto [distance_m, axis] = wall_distance(T2 * config_.T_body_lidar * e.p_lidar);
+    EXPECT_LT(distance_m, 1e-3);
+    EXPECT_GT(e.normal_world.dot(wall_normal(axis)), 1.0 - 1e-6);
+    EXPECT_NEAR(e.z_m, wall_normal(axis).dot(dp_world_), 2e-4);
+  }
+
+  // The groups: sorted by key, no duplicates, exactly the three wall orientations, one residual
+  // code each (u . dp is 0.01 m or more from every code boundary).
+  const protocol::Quantizer quantizer(params());
+  ASSERT_EQ(meas.groups.size(), 3u);
+  for (std::size_t g = 1; g < meas.groups.size(); ++g) {
+    EXPECT_LT(meas.groups[g - 1].key, meas.groups[g].key) << "sorted, unique keys";
+  }
+  std::map<uint32_t, int> wall_of_key;
+  for (int axis = 0; axis < 3; ++axis) wall_of_key[quantizer.bucket_key(wall_normal(axis))] = axis;
+  ASSERT_EQ(wall_of_key.size(), 3u);
+  std::size_t members = 0;
+  for (const auto& group : meas.groups) {
+    ASSERT_TRUE(wall_of_key.count(group.key)) << group.key;
+    const int axis = wall_of_key[group.key];
+    const double z = wall_normal(axis).dot(dp_world_);
+    ASSERT_GT(std::abs(z), 0.009);
+    for (const auto& member : group.members) {
+      EXPECT_EQ(member.z_code, quantizer.residual_code(z)) << axis;
+    }
+    members += group.members.size();
+  }
+
+  // Exactly the recomputation, member by member (resampling off: every in-range match, grouped
+  // by key, in point order).
+  std::map<uint32_t, std::vector<protocol::QuantizedMember>> by_key;
+  for (const Expected& e : expected) {
+    protocol::QuantizedMember member;
+    member.z_code = quantizer.residual_code(e.z_m);
+    for (int axis = 0; axis < 3; ++axis)
+      member.p_code[axis] = quantizer.point_code(e.p_lidar[axis]);
+    by_key[e.key].push_back(member);
+  }
+  ASSERT_EQ(by_key.size(), meas.groups.size());
+  std::size_t g = 0;
+  for (const auto& [key, expected_members] : by_key) {
+    EXPECT_EQ(meas.groups[g].key, key);
+    EXPECT_EQ(meas.groups[g].members, expected_members) << "group " << g;
+    ++g;
+  }
+  EXPECT_EQ(members, expected.size());
+  EXPECT_EQ(protocol::measurement_count(meas), expected.size());
+
+  // The report agrees once scan 2 is inserted.
+  node.on_message(host_message(protocol::StateUpdate{kT2, T2}, m.header.scan_id, params()));
+  const std::vector<CoprocessorScanReport> reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].points_downsampled, down2);
+  EXPECT_EQ(reports[0].matches, match_count);
+  EXPECT_EQ(reports[0].in_range, expected.size());
+  EXPECT_EQ(reports[0].measurements, expected.size());
+  EXPECT_EQ(reports[0].groups, 3u);
+}
+
+TEST_F(CoprocessorRoom, ResidualsOutsideTheRangeAreGatedOut) {
+  // r_thr below two of the three |u . dp| (0.03, 0.02, 0.01): only the 0.01 m wall survives.
+  config_.quantizer.r_thr_m = 0.015;
+  Coprocessor node(config_);
+  const protocol::Message m = run_two_scans(node);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  const std::vector<Expected> expected =
+      expected_scan2(over_the_wire(T1_), over_the_wire(response2()));
+  ASSERT_FALSE(expected.empty());
+  const protocol::Quantizer quantizer(params());
+  ASSERT_EQ(meas.groups.size(), 1u);
+  int kept_axis = -1;
+  for (int axis = 0; axis < 3; ++axis) {
+    if (std::abs(wall_normal(axis).dot(dp_world_)) < 0.015) kept_axis = axis;
+  }
+  ASSERT_GE(kept_axis, 0);
+  EXPECT_EQ(meas.groups[0].key, quantizer.bucket_key(wall_normal(kept_axis)));
+  EXPECT_EQ(meas.groups[0].members.size(), expected.size());
+  for (const Expected& e : expected) EXPECT_LT(std::abs(e.z_m), 0.015);
+}
+
+TEST_F(CoprocessorRoom, ResamplingKeepsASubsetOfEachBucket) {
+  config_.resample.enabled = true;
+  Coprocessor node(config_);
+  const protocol::Message m = run_two_scans(node);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  const std::vector<Expected> expected =
+      expected_scan2(over_the_wire(T1_), over_the_wire(response2()));
+  const protocol::Quantizer quantizer(params());
+  std::map<uint32_t, std::vector<protocol::QuantizedMember>> by_key;
+  for (const Expected& e : expected) {
+    protocol::QuantizedMember member;
+    member.z_code = quantizer.residual_code(e.z_m);
+    for (int axis = 0; axis < 3; ++axis)
+      member.p_code[axis] = quantizer.point_code(e.p_lidar[axis]);
+    by_key[e.key].push_back(member);
+  }
+  ASSERT_EQ(meas.groups.size(), by_key.size());
+  const std::size_t sent = protocol::measurement_count(meas);
+  EXPECT_GT(sent, 0u);
+  EXPECT_LT(sent, expected.size() / 2) << "voxels of >= 0.8 m thin a 0.3 m grid";
+  for (const auto& group : meas.groups) {
+    ASSERT_TRUE(by_key.count(group.key));
+    const auto& pool = by_key[group.key];
+    for (const auto& member : group.members) {
+      EXPECT_NE(std::find(pool.begin(), pool.end(), member), pool.end());
+    }
+  }
+}
+
+TEST_F(CoprocessorRoom, Float32MeasurementsCarryTheMatches) {
+  config_.quantizer.encoding = protocol::MeasurementEncoding::kFloat32;
+  Coprocessor node(config_);
+  const protocol::Message m = run_two_scans(node);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  EXPECT_TRUE(meas.groups.empty());
+  std::vector<Expected> expected = expected_scan2(over_the_wire(T1_), over_the_wire(response2()));
+  ASSERT_GT(expected.size(), 1000u);
+  // Bucket order: by key, then point order.
+  std::stable_sort(expected.begin(), expected.end(),
+                   [](const Expected& a, const Expected& b) { return a.key < b.key; });
+  ASSERT_EQ(meas.floats.size(), expected.size());
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    const protocol::FloatMeasurement& f = meas.floats[i];
+    const Expected& e = expected[i];
+    EXPECT_EQ(f.p_lidar, e.p_lidar.cast<float>()) << i;
+    EXPECT_LT((f.normal_world.cast<double>() - e.normal_world).cwiseAbs().maxCoeff(), 1e-7) << i;
+    EXPECT_NEAR(f.residual_m, e.z_m, 1e-8) << i;
+    // And the geometry: the wall's canonical normal, the residual u . dp.
+    const int axis = wall_distance((T1_ * T_rel_) * config_.T_body_lidar * e.p_lidar).second;
+    EXPECT_GT(f.normal_world.cast<double>().dot(wall_normal(axis)), 1.0 - 1e-6);
+    EXPECT_NEAR(f.residual_m, wall_normal(axis).dot(dp_world_), 2e-4);
+  }
+}
+
+TEST_F(CoprocessorRoom, MalformedAndUnexpectedMessagesAreRejectedWithoutEffect) {
+  Coprocessor node(config_);
+  node.on_message(ack());
+  const std::vector<Bytes> request = node.on_scan(scan1_);
+  ASSERT_EQ(request.size(), 1u);
+  const uint32_t id = decoded(request[0], params()).header.scan_id;
+  const Bytes response = host_message(response1(), id, params());
+
+  std::mt19937 rng(7);
+  Bytes garbage(64);
+  for (auto& b : garbage) b = static_cast<uint8_t>(rng());
+  garbage[0] = 0xee;  // not the protocol version
+  Bytes trailing = response;
+  trailing.push_back(0);
+  Bytes wrong_version = response;
+  wrong_version[0] = protocol::kProtocolVersion + 1;
+  const std::vector<Bytes> bad = {Bytes{},
+                                  Bytes(response.begin(), response.begin() + 5),
+                                  Bytes(response.begin(), response.end() - 1),
+                                  garbage,
+                                  trailing,
+                                  wrong_version};
+  int64_t rejected = 0;
+  for (const Bytes& bytes : bad) {
+    EXPECT_TRUE(node.on_message(bytes).empty());
+    EXPECT_EQ(node.rejected_messages(), ++rejected);
+    EXPECT_NE(node.last_error().find("co-processor: "), std::string::npos);
+    EXPECT_TRUE(node.linked());
+  }
+  // Unexpected: a STATE_UPDATE before the scan's measurements, one for an unknown scan, a pose
+  // response for an unknown scan, a message type the host never sends.
+  EXPECT_TRUE(node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  EXPECT_NE(node.last_error().find("STATE_UPDATE"), std::string::npos) << node.last_error();
+  EXPECT_TRUE(node.on_message(host_message(protocol::PoseRequest{kT1}, id, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  EXPECT_TRUE(node.on_message(host_message(response1(), id + 5, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  EXPECT_NE(node.last_error().find("POSE_RESPONSE"), std::string::npos) << node.last_error();
+  protocol::PoseResponse wrong_time = response1();
+  wrong_time.t_k = kT1.plus_ns(1);
+  EXPECT_TRUE(node.on_message(host_message(wrong_time, id, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  // A heartbeat is fine and does nothing.
+  EXPECT_TRUE(node.on_message(host_message(protocol::Heartbeat{kT1}, 0, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), rejected);
+  EXPECT_EQ(node.map().point_count(), 0u);
+
+  // The intact response still works: the state did not change.
+  std::vector<Bytes> out = node.on_message(response);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(decoded(out[0], params()).header.type, MessageType::kMeasurements);
+  EXPECT_TRUE(node.on_message(response).empty()) << "a second response for the scan";
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  // A STATE_UPDATE for an unknown scan (the measurements are out now) is still rejected, and the
+  // map stays empty until the right one.
+  EXPECT_TRUE(
+      node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id + 1, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected);
+  EXPECT_NE(node.last_error().find("STATE_UPDATE"), std::string::npos) << node.last_error();
+  EXPECT_TRUE(node.on_message(host_message(protocol::StateUpdate{kT2, T1_}, id, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), ++rejected) << "wrong t_k";
+  EXPECT_EQ(node.map().point_count(), 0u);
+  EXPECT_TRUE(node.take_reports().empty());
+  node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id, params()));
+  EXPECT_EQ(node.rejected_messages(), rejected);
+  EXPECT_EQ(node.map().point_count(), front_end(scan1_, response1()).size());
+  EXPECT_EQ(node.take_reports().size(), 1u);
+}
+
+TEST(CoprocessorScanCodec, SendsOneScanDataWithThePreprocessedPoints) {
+  CoprocessorConfig config;
+  config.mode = FrontEndMode::kScanCodec;
+  config.scan_codec.codec = protocol::ScanCodec::kFloat32;
+  Coprocessor node(config);
+  node.on_message(host_message(protocol::Handshake{config.quantizer}, 0, config.quantizer));
+  ASSERT_TRUE(node.linked());
+
+  // A scan stored out of time order, with no-returns, blind and far points.
+  common::LidarScan scan;
+  scan.start = Stamp::from_ns(5'000'000'000);
+  scan.end = scan.start.plus_ns(kScanPeriod_ns);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> coord(-30.0, 30.0);
+  std::uniform_int_distribution<uint32_t> offset(0, kScanPeriod_ns);
+  for (int i = 0; i < 500; ++i) {
+    common::LidarPoint p;
+    p.offset_ns = offset(rng);
+    if (i % 10 == 3) {
+      p.p_lidar.setZero();  // no return
+    } else if (i % 10 == 5) {
+      p.p_lidar = {0.1f, 0.2f, -0.1f};  // blind
+    } else if (i % 10 == 7) {
+      p.p_lidar = {200.f, 10.f, 0.f};  // beyond max range
+    } else {
+      p.p_lidar = Eigen::Vector3d(coord(rng), coord(rng), coord(rng)).cast<float>();
+    }
+    scan.points.push_back(p);
+  }
+  // The oracle: the valid returns, by time (stable), t = start + offset - end.
+  std::vector<common::LidarPoint> valid;
+  for (const auto& p : scan.points) {
+    const double r = p.p_lidar.cast<double>().norm();
+    if (r >= config.preprocess.blind_m && r <= config.preprocess.max_range_m) valid.push_back(p);
+  }
+  ASSERT_EQ(valid.size(), 350u);
+  std::stable_sort(valid.begin(), valid.end(),
+                   [](const auto& a, const auto& b) { return a.offset_ns < b.offset_ns; });
+
+  const std::vector<Bytes> out = node.on_scan(scan);
+  ASSERT_EQ(out.size(), 1u);
+  const protocol::Message m = decoded(out[0], config.quantizer);
+  EXPECT_EQ(m.header.type, MessageType::kScanData);
+  EXPECT_NE(m.header.scan_id, 0u);
+  const auto& data = std::get<protocol::ScanData>(m.body);
+  EXPECT_EQ(data.start, scan.start);
+  EXPECT_EQ(data.end, scan.end);
+  EXPECT_EQ(data.codec, protocol::ScanCodec::kFloat32);
+  const protocol::ScanDecodeResult points = protocol::decode_scan(data.payload, data.codec);
+  ASSERT_TRUE(points.ok()) << points.error;
+  ASSERT_EQ(points.points.size(), valid.size());
+  for (std::size_t i = 0; i < valid.size(); ++i) {
+    EXPECT_EQ(points.points[i].p_m, valid[i].p_lidar) << i;
+    const double t_s = (static_cast<double>(valid[i].offset_ns) - kScanPeriod_ns) * 1e-9;
+    EXPECT_EQ(points.points[i].t_rel_end_s, static_cast<float>(t_s)) << i;
+  }
+  const std::vector<CoprocessorScanReport> reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].points_in, 500u);
+  EXPECT_EQ(reports[0].points_preprocessed, valid.size());
+  EXPECT_EQ(reports[0].message_bytes, out[0].size());
+  EXPECT_EQ(node.map().point_count(), 0u);
+}
+
+}  // namespace
+}  // namespace qlio::coprocessor
