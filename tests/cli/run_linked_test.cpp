@@ -1,0 +1,134 @@
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "dataset/trajectory_io.hpp"
+#include "tests/cli/cli_test_util.hpp"
+
+namespace qlio::test {
+namespace {
+
+nlohmann::json read_json(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+/// scans.csv as a header name -> column index map and rows of numbers.
+struct Csv {
+  std::map<std::string, std::size_t> column;
+  std::vector<std::vector<double>> rows;
+  double at(std::size_t row, const std::string& name) const {
+    return rows[row].at(column.at(name));
+  }
+};
+
+Csv read_csv(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  Csv csv;
+  std::string line;
+  std::getline(in, line);
+  std::istringstream header(line);
+  for (std::string name; std::getline(header, name, ',');) {
+    csv.column[name] = csv.column.size();
+  }
+  while (std::getline(in, line)) {
+    std::istringstream fields(line);
+    std::vector<double> row;
+    for (std::string f; std::getline(fields, f, ',');) row.push_back(std::stod(f));
+    EXPECT_EQ(row.size(), csv.column.size()) << line;
+    csv.rows.push_back(std::move(row));
+  }
+  return csv;
+}
+
+// A QLIO run over CAN FD: the summary's byte and bit figures are those of the per-scan CSV (the
+// scans that carried measurements), the paper's bit count is below the honest one, the latency
+// covers the link time, and the trajectory has one pose per fused scan.
+TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
+  TempDir dir;
+  const auto out = dir.path() / "run";
+  const CliRun run = run_qlio({"run", "--mode", "qlio", "--link", "canfd:1M/5M", "--source",
+                               "sim:day02", "--profile", "mcd-livox", "--duration", "4", "--out",
+                               out.string(), "--json", "--quiet"});
+  ASSERT_EQ(run.code, 0) << run.err;
+  const auto printed = nlohmann::json::parse(run.out);
+  const auto summary = read_json(out / "summary.json");
+  EXPECT_EQ(printed["bits_per_measurement"], summary["bits_per_measurement"]);
+  EXPECT_EQ(summary["mode"], "qlio");
+  EXPECT_EQ(summary["link"], "canfd:1M/5M");
+  EXPECT_FALSE(summary["diverged"].get<bool>());
+
+  const Csv csv = read_csv(out / "scans.csv");
+  ASSERT_GT(csv.rows.size(), 30u);
+  double bytes = 0, meas = 0, bytes_max = 0;
+  std::size_t fused = 0, measured = 0;
+  for (std::size_t i = 0; i < csv.rows.size(); ++i) {
+    if (csv.at(i, "fused") == 0) continue;
+    ++fused;
+    if (csv.at(i, "measurements") == 0) continue;
+    ++measured;
+    bytes += csv.at(i, "message_bytes");
+    meas += csv.at(i, "measurements");
+    bytes_max = std::max(bytes_max, csv.at(i, "message_bytes"));
+    EXPECT_GE(csv.at(i, "latency_ms"), csv.at(i, "link_ms")) << "row " << i;
+    EXPECT_GT(csv.at(i, "link_ms"), 0.0) << "row " << i;
+  }
+  ASSERT_GT(measured, 30u);
+  EXPECT_GE(measured + 1, fused);  // only the first scan (it starts the map) carries none
+  EXPECT_EQ(summary["scans"].get<std::size_t>(), fused);
+  EXPECT_EQ(dataset::read_tum(out / "trajectory.tum").size(), fused);
+
+  const double n = static_cast<double>(measured);
+  EXPECT_GT(summary["measurements_per_scan_mean"].get<double>(), 0.0);
+  EXPECT_NEAR(summary["measurements_per_scan_mean"].get<double>(), meas / n, 1e-9);
+  EXPECT_NEAR(summary["bytes_per_scan_mean"].get<double>(), bytes / n, 1e-9);
+  EXPECT_EQ(summary["bytes_per_scan_max"].get<double>(), bytes_max);
+  EXPECT_GE(summary["bytes_per_scan_max"].get<double>(),
+            summary["bytes_per_scan_mean"].get<double>());
+  const double bits = summary["bits_per_measurement"].get<double>();
+  EXPECT_NEAR(bits, 8.0 * bytes / meas, 1e-9);
+  EXPECT_GT(summary["paper_bits_per_measurement"].get<double>(), 0.0);
+  EXPECT_LT(summary["paper_bits_per_measurement"].get<double>(), bits);
+  // l_z + 3 l_p = 38 bits per member is a floor of the honest count with the default quantizer.
+  EXPECT_GT(bits, 38.0);
+  for (const char* key : {"encode_ms", "decode_ms", "latency_ms", "link_ms"}) {
+    ASSERT_TRUE(summary.contains(key)) << key;
+    EXPECT_GE(summary[key]["max_ms"].get<double>(), summary[key]["median_ms"].get<double>());
+  }
+  EXPECT_GT(summary["encode_ms"]["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(summary["decode_ms"]["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(summary["latency_ms"]["median_ms"].get<double>(),
+            summary["link_ms"]["median_ms"].get<double>());
+  ASSERT_TRUE(summary.contains("accuracy"));
+  EXPECT_GT(summary["accuracy"]["path_length_m"].get<double>(), 5.0);
+  EXPECT_LT(summary["accuracy"]["ate_trans_percent_of_path"].get<double>(), 2.0);
+  EXPECT_GE(summary["link_totals"]["message_bytes"].get<double>(), bytes);
+}
+
+TEST(RunLinked, BadLinkAndModeAreUsageErrors) {
+  TempDir dir;
+  const auto out = dir.path() / "x";
+  const CliRun bad_link = run_qlio({"run", "--mode", "qlio", "--link", "can:fast", "--source",
+                                    "sim:day02", "--profile", "mcd-livox", "--out", out.string()});
+  EXPECT_EQ(bad_link.code, 2);
+  EXPECT_NE(bad_link.err.find("--link: link 'can:fast': bitrate 'fast' is not a number"),
+            std::string::npos)
+      << bad_link.err;
+  EXPECT_FALSE(std::filesystem::exists(out)) << "nothing is written for a rejected link";
+
+  const CliRun bad_mode = run_qlio({"run", "--mode", "bogus", "--out", out.string()});
+  EXPECT_NE(bad_mode.code, 0);
+  EXPECT_NE(bad_mode.code, 2);  // a parse (usage) error, not an input error
+  EXPECT_NE(bad_mode.err.find("--mode"), std::string::npos) << bad_mode.err;
+  EXPECT_NE(bad_mode.err.find("bogus"), std::string::npos) << bad_mode.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
+}  // namespace
+}  // namespace qlio::test
