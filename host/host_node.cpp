@@ -59,11 +59,16 @@ std::vector<Bytes> HostNode::answer_ready() {
   while (!awaiting_ && !requests_.empty()) {
     const Request request = requests_.front();
     const std::optional<Belief> prior = filter_.prior_at(request.t_k);
-    if (!prior) break;  // the IMU has not reached t_k yet
+    if (!prior && request.t_k > filter_.live_stamp()) break;  // the IMU has not reached t_k yet
     requests_.pop_front();
     protocol::PoseResponse response;
     response.t_k = request.t_k;
-    const Eigen::Isometry3d T_world_body_k = prior->x.T_world_body();
+    // A request older than the filter can update (before its last update or its IMU window) is
+    // answered from the pose database, so the co-processor goes on; its measurements will be
+    // refused and counted.
+    const Eigen::Isometry3d T_world_body_k =
+        prior ? prior->x.T_world_body()
+              : filter_.history().pose_at(request.t_k).value_or(filter_.live().x.T_world_body());
     if (last_posterior_ && last_posterior_->stamp < request.t_k) {
       response.t_prev = last_posterior_->stamp;
       response.T_world_body_prev = last_posterior_->T_world_body;

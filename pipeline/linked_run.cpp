@@ -257,8 +257,9 @@ std::vector<LinkedScan> LinkedRun::take_scans() {
   std::vector<LinkedScan> out;
   for (auto it = scans_.begin(); it != scans_.end();) {
     const Timeline& timeline = timelines_[it->first];
-    const bool done =
-        is_split(config_.mode) ? timeline.cop_done_s >= 0 && it->second.fused : it->second.fused;
+    // Split: the co-processor inserted the scan, so the host has answered it (fused, or refused
+    // and counted).
+    const bool done = is_split(config_.mode) ? timeline.cop_done_s >= 0 : it->second.fused;
     if (!done && next_complete_ != std::numeric_limits<uint32_t>::max()) break;
     LinkedScan scan = it->second;
     if (scan.fused) scan.latency_s = timeline.host_done_s - timeline.t_k_s;

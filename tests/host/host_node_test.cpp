@@ -356,6 +356,38 @@ TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {
             1e-9);
 }
 
+TEST_F(HostNodeFlow, ARequestOlderThanTheLastUpdateIsAnsweredAndItsMeasurementsRefused) {
+  HostNode node(config_);
+  node.on_message(handshake());
+  feed(node, 0, 130);
+  const Stamp t1 = imu_stamp(120);
+  ASSERT_EQ(node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_)).size(), 1u);
+  ASSERT_EQ(node.on_message(coprocessor_message(measurements(t1), 1, params_)).size(), 1u);
+  // Scan 2 claims to end before scan 1: the filter cannot update there, but the request must not
+  // block the ones after it. It is answered from the pose database...
+  const Stamp t_old = imu_stamp(110);
+  std::vector<Bytes> out =
+      node.on_message(coprocessor_message(protocol::PoseRequest{t_old}, 2, params_));
+  ASSERT_EQ(out.size(), 1u);
+  const auto response = std::get<protocol::PoseResponse>(decoded(out[0], params_).body);
+  EXPECT_EQ(response.t_k, t_old);
+  EXPECT_LT(pose_diff(response.T_world_body_prev * response.T_prev_k,
+                      *node.filter().history().pose_at(t_old)),
+            1e-9);
+  // ...its measurements are refused (counted) with a STATE_UPDATE at that pose...
+  const int64_t rejected = node.rejected_messages();
+  out = node.on_message(coprocessor_message(measurements(t_old), 2, params_));
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(node.rejected_messages(), rejected + 1);
+  const auto state = std::get<protocol::StateUpdate>(decoded(out[0], params_).body);
+  EXPECT_LT(pose_diff(state.T_world_body, response.T_world_body_prev * response.T_prev_k), 1e-9);
+  // ...and the next request is answered as usual.
+  feed(node, 131, 150);
+  out = node.on_message(coprocessor_message(protocol::PoseRequest{imu_stamp(145)}, 3, params_));
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(decoded(out[0], params_).header.scan_id, 3u);
+}
+
 TEST_F(HostNodeFlow, MalformedAndEarlyMessagesAreRejectedAndCounted) {
   HostNode node(config_);
   feed(node, 0, 40);
