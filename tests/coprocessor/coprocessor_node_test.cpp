@@ -21,6 +21,7 @@
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
 #include "protocol/scan_codec.hpp"
+#include "tests/protocol_test_util.hpp"
 
 namespace qlio::coprocessor {
 namespace {
@@ -33,19 +34,11 @@ using protocol::MessageType;
 
 Bytes host_message(protocol::Body body, uint32_t scan_id, const protocol::QuantizerParams& params,
                    uint16_t seq = 0) {
-  protocol::Message message;
-  message.header.type = protocol::type_of(body);
-  message.header.seq = seq;
-  message.header.scan_id = scan_id;
-  message.body = std::move(body);
-  return protocol::encode(message, params);
+  return test::encode_message(std::move(body), scan_id, params, seq);
 }
 
-/// Decodes one message or throws (a test failure with the decoder's error).
 protocol::Message decoded(const Bytes& bytes, const protocol::QuantizerParams& params) {
-  protocol::DecodeResult result = protocol::decode(bytes, params);
-  if (!result) throw std::runtime_error("decode failed: " + result.error);
-  return *result.message;
+  return test::decode_message(bytes, params);
 }
 
 // ---------------------------------------------------------------------------------------------

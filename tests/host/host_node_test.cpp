@@ -12,6 +12,7 @@
 #include "host/estimator.hpp"
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
+#include "tests/protocol_test_util.hpp"
 
 namespace qlio::host {
 namespace {
@@ -40,19 +41,11 @@ common::ImuSample imu_sample(int i) {
 
 Bytes coprocessor_message(protocol::Body body, uint32_t scan_id,
                           const protocol::QuantizerParams& params, uint16_t seq = 0) {
-  protocol::Message message;
-  message.header.type = protocol::type_of(body);
-  message.header.seq = seq;
-  message.header.scan_id = scan_id;
-  message.body = std::move(body);
-  return protocol::encode(message, params);
+  return test::encode_message(std::move(body), scan_id, params, seq);
 }
 
-/// Decodes one message or throws (a test failure with the decoder's error).
 protocol::Message decoded(const Bytes& bytes, const protocol::QuantizerParams& params) {
-  protocol::DecodeResult result = protocol::decode(bytes, params);
-  if (!result) throw std::runtime_error("decode failed: " + result.error);
-  return *result.message;
+  return test::decode_message(bytes, params);
 }
 
 double pose_diff(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
