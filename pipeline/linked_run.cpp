@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "common/error.hpp"
+#include "protocol/codec.hpp"
 
 namespace qlio::pipeline {
 namespace {
@@ -13,19 +14,9 @@ namespace {
 constexpr RunMode kModes[] = {RunMode::kCentral, RunMode::kQlio, RunMode::kRqrs, RunMode::kInt8,
                               RunMode::kDraco};
 
-/// The type and scan id of an encoded message (header layout: protocol/README.md).
-struct HeaderPeek {
-  protocol::MessageType type = protocol::MessageType::kHeartbeat;
-  uint32_t scan_id = 0;
-};
-
-HeaderPeek peek(const coprocessor::Bytes& bytes) {
-  HeaderPeek h;
-  if (bytes.size() < 8) return h;
-  h.type = static_cast<protocol::MessageType>(bytes[1]);
-  h.scan_id = (uint32_t{bytes[4]} << 24) | (uint32_t{bytes[5]} << 16) | (uint32_t{bytes[6]} << 8) |
-              uint32_t{bytes[7]};
-  return h;
+/// The header of a message a node produced (the nodes only send valid ones).
+protocol::Header header_of(const coprocessor::Bytes& bytes) {
+  return protocol::decode_header(bytes).value_or(protocol::Header{});
 }
 
 bool carries_scan(protocol::MessageType type) {
@@ -110,28 +101,19 @@ void LinkedRun::run_on(Side side, double t_arrival_s, Work&& work) {
   const double work_s = config_.measured_compute && wall_ ? wall_() - w0 : 0.0;
   const double done_s = start_s + work_s;
   busy = done_s;
-  for (const auto& bytes : out) {
-    const HeaderPeek h = peek(bytes);
-    if (side == Side::kCoprocessor && h.type == protocol::MessageType::kPoseRequest) {
-      timelines_[h.scan_id].t_k_s = t_arrival_s;
-    }
-    if (side == Side::kCoprocessor && h.type == protocol::MessageType::kScanData) {
-      timelines_[h.scan_id].t_k_s = t_arrival_s;
-    }
-    if (side == Side::kCoprocessor && carries_scan(h.type)) timelines_[h.scan_id].ready_s = done_s;
-  }
-  collect_reports();
-  for (auto& [id, timeline] : timelines_) {
-    LinkedScan& scan = scans_[id];
-    if (side == Side::kHost && scan.fused && timeline.host_done_s < 0)
-      timeline.host_done_s = done_s;
-  }
-  send(side, done_s, std::move(out));
   if (side == Side::kCoprocessor) {
-    for (auto& [id, timeline] : timelines_) {
-      if (scans_[id].points_in > 0 && timeline.cop_done_s < 0) timeline.cop_done_s = done_s;
+    for (const auto& bytes : out) {
+      const protocol::Header h = header_of(bytes);
+      Timeline& timeline = timelines_[h.scan_id];
+      if (h.type == protocol::MessageType::kPoseRequest ||
+          h.type == protocol::MessageType::kScanData) {
+        timeline.t_k_s = t_arrival_s;  // sent on the scan's arrival
+      }
+      if (carries_scan(h.type)) timeline.ready_s = done_s;
     }
   }
+  collect_reports(done_s);
+  send(side, done_s, std::move(out));
 }
 
 void LinkedRun::send(Side from, double t_ready_s, std::vector<coprocessor::Bytes> messages) {
@@ -142,7 +124,7 @@ void LinkedRun::send(Side from, double t_ready_s, std::vector<coprocessor::Bytes
     totals_.message_bytes += bytes.size();
     totals_.wire_bits += d.wire_bits;
     totals_.frames += d.frames;
-    const HeaderPeek h = peek(bytes);
+    const protocol::Header h = header_of(bytes);
     if (from == Side::kCoprocessor && carries_scan(h.type)) {
       LinkedScan& scan = scans_[h.scan_id];
       scan.wire_bits = d.wire_bits;
@@ -210,8 +192,9 @@ void LinkedRun::finish() {
   next_complete_ = std::numeric_limits<uint32_t>::max();  // everything left is complete
 }
 
-void LinkedRun::collect_reports() {
+void LinkedRun::collect_reports(double done_s) {
   for (const auto& r : coprocessor_->take_reports()) {
+    timelines_[r.scan_id].cop_done_s = done_s;
     LinkedScan& scan = scans_[r.scan_id];
     scan.scan_id = r.scan_id;
     scan.t_k = r.t_k;
@@ -229,6 +212,7 @@ void LinkedRun::collect_reports() {
   }
   if (split_host_) {
     for (const auto& r : split_host_->take_reports()) {
+      timelines_[r.scan_id].host_done_s = done_s;
       LinkedScan& scan = scans_[r.scan_id];
       scan.fused = true;
       scan.pose = r.pose;
@@ -239,6 +223,7 @@ void LinkedRun::collect_reports() {
     }
   } else {
     for (const auto& r : central_host_->take_reports()) {
+      timelines_[r.scan_id].host_done_s = done_s;
       LinkedScan& scan = scans_[r.scan_id];
       scan.fused = true;
       scan.pose = r.scan.pose;

@@ -115,7 +115,8 @@ class LinkedRun {
   void send(Side from, double t_ready_s, std::vector<coprocessor::Bytes> messages);
   void deliver_until(double t_s);
   void handle_delivery(InFlight message);
-  void collect_reports();
+  /// Takes both nodes' new reports; `done_s` is when the work that produced them ended.
+  void collect_reports(double done_s);
 
   LinkedRunConfig config_;
   StageClock wall_;

@@ -433,30 +433,39 @@ std::vector<uint8_t> encode(const Message& message, const QuantizerParams& param
   return w.take_bytes();
 }
 
-DecodeResult decode(std::span<const uint8_t> bytes, const QuantizerParams& params) {
-  DecodeResult result;
-  BitReader header(bytes);
+std::optional<Header> decode_header(std::span<const uint8_t> bytes, std::string* error) {
+  const auto fail = [&](std::string why) -> std::optional<Header> {
+    if (error) *error = std::move(why);
+    return std::nullopt;
+  };
   if (bytes.size() < kHeaderBytes) {
-    result.error = "header truncated: " + std::to_string(bytes.size()) + " of " +
-                   std::to_string(kHeaderBytes) + " bytes";
-    return result;
+    return fail("header truncated: " + std::to_string(bytes.size()) + " of " +
+                std::to_string(kHeaderBytes) + " bytes");
   }
-  Message message;
-  message.header.version = *header.read_u8();
-  const uint8_t type = *header.read_u8();
-  message.header.seq = *header.read_u16();
-  message.header.scan_id = *header.read_u32();
-  if (message.header.version != kProtocolVersion) {
-    result.error = "unsupported protocol version " + std::to_string(message.header.version) +
-                   " (expected " + std::to_string(kProtocolVersion) + ")";
-    return result;
+  BitReader reader(bytes);
+  Header header;
+  header.version = *reader.read_u8();
+  const uint8_t type = *reader.read_u8();
+  header.seq = *reader.read_u16();
+  header.scan_id = *reader.read_u32();
+  if (header.version != kProtocolVersion) {
+    return fail("unsupported protocol version " + std::to_string(header.version) + " (expected " +
+                std::to_string(kProtocolVersion) + ")");
   }
   if (type < static_cast<uint8_t>(MessageType::kHandshake) ||
       type > static_cast<uint8_t>(MessageType::kScanData)) {
-    result.error = "unknown message type " + std::to_string(type);
-    return result;
+    return fail("unknown message type " + std::to_string(type));
   }
-  message.header.type = static_cast<MessageType>(type);
+  header.type = static_cast<MessageType>(type);
+  return header;
+}
+
+DecodeResult decode(std::span<const uint8_t> bytes, const QuantizerParams& params) {
+  DecodeResult result;
+  const std::optional<Header> header = decode_header(bytes, &result.error);
+  if (!header) return result;
+  Message message;
+  message.header = *header;
   BodyReader r(bytes.subspan(kHeaderBytes), to_string(message.header.type));
   std::optional<Body> body = read_body(r, message.header.type, params);
   if (!body) {

@@ -41,6 +41,10 @@ std::vector<uint8_t> encode(const Message& message, const QuantizerParams& param
 /// "MEASUREMENTS: group 3 truncated in member 17" (group and member indices are 0-based).
 DecodeResult decode(std::span<const uint8_t> bytes, const QuantizerParams& params);
 
+/// The common header alone (version and type checked), without decoding the body: nullopt when
+/// the bytes do not start with a valid header. `error` (optional) receives why.
+std::optional<Header> decode_header(std::span<const uint8_t> bytes, std::string* error = nullptr);
+
 /// Number of measurements carried (members of all groups plus floats).
 std::size_t measurement_count(const Measurements& measurements);
 
