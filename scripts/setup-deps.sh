@@ -17,6 +17,8 @@ PACKAGES=(
   libdraco-dev parallel
   # links and captures: Asio, libpcap, the peer tools the capture tests check against
   libboost-dev libpcap-dev tshark can-utils python3-can
+  # plots of capture analyses and run reports (PNG through the pngcairo terminal)
+  gnuplot-nox
   # vcan in a VM (scripts/vcan-qemu.sh): qemu, Debian's kernel with its CAN modules, busybox
   qemu-system-x86 linux-image-amd64 busybox-static cpio iproute2 bc
 )
