@@ -5,6 +5,7 @@
 #include <stdexcept>
 #include <string>
 #include <tuple>
+#include <utility>
 
 namespace qlio::sim_link {
 namespace {
@@ -52,12 +53,54 @@ CanBusConfig can_bus_config(const LinkConfig& link) {
   config.fd = link.kind == LinkKind::kCanFd;
   config.stuffing =
       link.stuffing == Stuffing::kNone ? CanBusStuffing::kNone : CanBusStuffing::kWorstCase;
+  config.impairments = link.impairments;
+  config.background = link.can_background;
   return config;
 }
+
+namespace {
+
+CanBusFrame background_frame(const CanBackgroundStream& stream) {
+  CanBusFrame frame;
+  frame.id = stream.id;
+  frame.extended = stream.extended;
+  frame.fd = stream.len > kCanMaxDataBytes;
+  frame.brs = frame.fd;
+  frame.len = static_cast<std::uint8_t>(std::min<std::size_t>(stream.len, kCanFdMaxDataBytes));
+  return frame;
+}
+
+}  // namespace
 
 void validate(const CanBusConfig& config) {
   require_rate(config.bitrate_bps, "bitrate_bps");
   require_rate(config.data_bitrate_bps, "data_bitrate_bps");
+  if (config.error_flag_echo_bits > kCanErrorFlagEchoMaxBits) {
+    throw std::invalid_argument("CanBusConfig: error_flag_echo_bits " +
+                                std::to_string(config.error_flag_echo_bits) + " above 6");
+  }
+  for (const CanBackgroundStream& stream : config.background) {
+    if (!std::isfinite(stream.period_s) || !(stream.period_s > 0.0) ||
+        !std::isfinite(stream.offset_s) || stream.offset_s < 0.0) {
+      throw std::invalid_argument("CanBusConfig: background id " + std::to_string(stream.id) +
+                                  ": period must be > 0 and offset >= 0");
+    }
+    if (stream.len > kCanFdMaxDataBytes) {
+      throw std::invalid_argument("CanBusConfig: background id " + std::to_string(stream.id) +
+                                  ": more than 64 data bytes");
+    }
+    try {
+      validate_frame(config, background_frame(stream));
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument("CanBusConfig: background id " + std::to_string(stream.id) +
+                                  ": " + e.what());
+    }
+  }
+}
+
+std::size_t can_error_frame_bits(const CanBusConfig& config) {
+  return kCanErrorFlagBits + config.error_flag_echo_bits + kCanErrorDelimiterBits +
+         kCanIntermissionBits;
 }
 
 void validate_frame(const CanBusConfig& config, const CanBusFrame& frame) {
@@ -102,6 +145,25 @@ double can_bus_frame_duration_s(const CanBusConfig& config, const CanBusFrame& f
   return static_cast<double>(can_bus_frame_bits(config, frame)) / config.bitrate_bps;
 }
 
+double can_bus_frame_prefix_s(const CanBusConfig& config, const CanBusFrame& frame,
+                              std::size_t bits) {
+  const std::size_t total = can_bus_frame_bits(config, frame);
+  if (bits > total) {
+    throw std::invalid_argument("frame prefix of " + std::to_string(bits) + " bits of a " +
+                                std::to_string(total) + "-bit frame");
+  }
+  if (!(frame.fd && frame.brs)) return static_cast<double>(bits) / config.bitrate_bps;
+  // Arbitration rate up to BRS and from the CRC delimiter on (kCanFdTailBits), data rate between.
+  const CanFdFrameBits split =
+      can_fd_frame_bits(frame.len, frame.extended, length_stuffing(config.stuffing));
+  const std::size_t header = split.arbitration_bits - kCanFdTailBits;
+  const std::size_t in_header = std::min(bits, header);
+  const std::size_t in_data = std::min(bits - in_header, split.data_bits);
+  const std::size_t in_tail = bits - in_header - in_data;
+  return static_cast<double>(in_header + in_tail) / config.bitrate_bps +
+         static_cast<double>(in_data) / config.data_bitrate_bps;
+}
+
 double CanBusStats::utilization(double span_s) const {
   if (!(span_s > 0.0)) {
     throw std::invalid_argument("utilization over a span of " + std::to_string(span_s) + " s");
@@ -109,7 +171,37 @@ double CanBusStats::utilization(double span_s) const {
   return busy_s / span_s;
 }
 
-CanBusModel::CanBusModel(CanBusConfig config) : config_(config) { validate(config_); }
+CanBusModel::CanBusModel(CanBusConfig config)
+    : config_(std::move(config)), impairments_(config_.impairments) {
+  validate(config_);
+  for (const CanBackgroundStream& stream : config_.background) {
+    background_.push_back({stream, background_frame(stream), stream.offset_s, 0});
+  }
+}
+
+void CanBusModel::release_background(double t_s) {
+  for (std::size_t i = 0; i < background_.size(); ++i) {
+    Background& b = background_[i];
+    while (b.next_release_s <= t_s) {
+      CanBusFrame frame = b.frame;
+      if (frame.len > 0) frame.data[0] = static_cast<std::uint8_t>(b.released);  // a counter
+      queues_[background_node(i)].push_back({frame, b.next_release_s, next_seq_++});
+      b.released += 1;
+      b.next_release_s = b.stream.offset_s + static_cast<double>(b.released) * b.stream.period_s;
+    }
+  }
+}
+
+void CanBusModel::reset_time_origin() {
+  if (on_wire_ || pending() != 0 || !background_.empty()) {
+    throw std::logic_error(
+        "CanBusModel::reset_time_origin: the bus is busy, has queued frames or background "
+        "traffic");
+  }
+  last_deliver_s_ = std::max(0.0, last_deliver_s_ - now_s_);
+  idle_since_s_ = std::max(0.0, idle_since_s_ - now_s_);
+  now_s_ = 0.0;
+}
 
 void CanBusModel::submit(std::size_t node, const CanBusFrame& frame, double t_s) {
   require_time(t_s, now_s_, "submit");
@@ -121,6 +213,9 @@ void CanBusModel::submit(std::size_t node, const CanBusFrame& frame, double t_s)
 
 std::optional<double> CanBusModel::earliest_ready_s() const {
   std::optional<double> earliest;
+  for (const Background& b : background_) {
+    if (!earliest || b.next_release_s < *earliest) earliest = b.next_release_s;
+  }
   for (const auto& [node, queue] : queues_) {
     if (queue.empty()) continue;
     if (!earliest || queue.front().t_ready_s < *earliest) earliest = queue.front().t_ready_s;
@@ -140,6 +235,7 @@ std::optional<double> CanBusModel::next_event_s() const {
 }
 
 void CanBusModel::start_next(double t_start_s) {
+  release_background(t_start_s);
   std::deque<Pending>* winner = nullptr;
   std::size_t winner_node = 0;
   for (auto& [node, queue] : queues_) {
@@ -150,16 +246,72 @@ void CanBusModel::start_next(double t_start_s) {
       winner_node = node;
     }
   }
-  const Pending& head = winner->front();
+  Pending& head = winner->front();
+  if (head.attempts == 0) {
+    head.t_first_start_s = t_start_s;
+  } else {
+    stats_.retransmissions += 1;
+  }
   CanTransmission tx;
   tx.node = winner_node;
   tx.frame = head.frame;
   tx.t_ready_s = head.t_ready_s;
+  tx.t_first_start_s = head.t_first_start_s;
   tx.t_start_s = t_start_s;
-  tx.t_end_s = t_start_s + can_bus_frame_duration_s(config_, head.frame);
   tx.bits = can_bus_frame_bits(config_, head.frame);
-  winner->pop_front();
+  tx.attempts = head.attempts + 1;
+  // Bit errors can hit SOF..EOF; the intermission belongs to no frame.
+  const std::size_t exposed_bits = tx.bits - kCanIntermissionBits;
+  std::optional<std::size_t> error_bit;
+  if (config_.error_position == CanErrorPosition::kFirstErrorBit) {
+    error_bit = impairments_.sample_first_error_bit(exposed_bits);
+  } else if (impairments_.sample_frame_error(exposed_bits)) {
+    // A receiver's CRC error: the flag follows the ACK delimiter (the frame but EOF was sent).
+    error_bit = exposed_bits - kCanEndOfFrameBits - 1;
+  }
+  on_wire_error_ = error_bit.has_value();
+  if (on_wire_error_) {
+    const std::size_t sent_bits = *error_bit + 1;  // through the erroneous bit
+    const std::size_t error_frame_bits = can_error_frame_bits(config_);
+    const double error_s = can_bus_frame_prefix_s(config_, head.frame, sent_bits) +
+                           static_cast<double>(error_frame_bits) / config_.bitrate_bps;
+    tx.t_end_s = t_start_s + error_s;
+    head.attempts += 1;
+    head.error_s += error_s;
+    head.error_bits += sent_bits + error_frame_bits;
+    stats_.error_frames += 1;
+    stats_.error_bits += sent_bits + error_frame_bits;
+    stats_.error_s += error_s;
+    if (is_background_node(winner_node)) stats_.background_busy_s += error_s;
+  } else {
+    tx.t_end_s = t_start_s + can_bus_frame_duration_s(config_, head.frame);
+    tx.error_s = head.error_s;
+    tx.error_bits = head.error_bits;
+    winner->pop_front();
+  }
   on_wire_ = tx;
+}
+
+std::optional<CanTransmission> CanBusModel::finish_on_wire() {
+  CanTransmission tx = *on_wire_;
+  const bool error = on_wire_error_;
+  on_wire_.reset();
+  on_wire_error_ = false;
+  idle_since_s_ = tx.t_end_s;
+  stats_.busy_s += tx.t_end_s - tx.t_start_s;
+  if (error) return std::nullopt;  // the frame stays queued and re-arbitrates
+  stats_.frames += 1;
+  stats_.bits += tx.bits;
+  if (is_background_node(tx.node)) {
+    stats_.background_frames += 1;
+    stats_.background_busy_s += tx.t_end_s - tx.t_start_s;
+  }
+  tx.lost = impairments_.sample_loss();
+  if (tx.lost) stats_.frames_lost += 1;
+  // Receivers get frames in bus order: a delay never lets a frame overtake an earlier one.
+  tx.t_deliver_s = std::max(tx.t_end_s + impairments_.sample_delay_s(), last_deliver_s_);
+  last_deliver_s_ = tx.t_deliver_s;
+  return tx;
 }
 
 std::vector<CanTransmission> CanBusModel::advance_to(double t_s) {
@@ -168,18 +320,14 @@ std::vector<CanTransmission> CanBusModel::advance_to(double t_s) {
   while (true) {
     if (on_wire_) {
       if (on_wire_->t_end_s > t_s) break;
-      stats_.frames += 1;
-      stats_.bits += on_wire_->bits;
-      stats_.busy_s += on_wire_->t_end_s - on_wire_->t_start_s;
-      idle_since_s_ = on_wire_->t_end_s;
-      done.push_back(*on_wire_);
-      on_wire_.reset();
+      if (std::optional<CanTransmission> tx = finish_on_wire()) done.push_back(*tx);
       continue;
     }
     const std::optional<double> start_s = next_start_s();
     if (!start_s || *start_s > t_s) break;
     start_next(*start_s);
   }
+  release_background(t_s);
   now_s_ = t_s;
   return done;
 }

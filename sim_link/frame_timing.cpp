@@ -144,8 +144,8 @@ CanFdFrameBits can_fd_frame_bits(std::size_t data_bytes, bool extended_id, Stuff
   const std::size_t stuffed_all = stuffed_length(header + 8 * data_bytes, stuffing);
   const std::size_t stuffed_arbitration = stuffed_length(arbitration_header, stuffing);
   CanFdFrameBits bits;
-  bits.arbitration_bits =
-      stuffed_arbitration + kCanFdCrcDelimiterBits + kCanFooterBits + kCanIntermissionBits;
+  static_assert(kCanFdCrcDelimiterBits + kCanFooterBits + kCanIntermissionBits == kCanFdTailBits);
+  bits.arbitration_bits = stuffed_arbitration + kCanFdTailBits;
   bits.data_bits = stuffed_all - stuffed_arbitration + crc_field - kCanFdCrcDelimiterBits;
   return bits;
 }

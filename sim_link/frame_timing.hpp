@@ -55,6 +55,10 @@ struct CanFdFrameBits {
 /// std::invalid_argument unless data_bytes is a valid CAN FD length.
 CanFdFrameBits can_fd_frame_bits(std::size_t data_bytes, bool extended_id, Stuffing stuffing);
 
+/// The arbitration-rate bits at the end of a CAN FD frame: CRC delimiter, ACK slot, ACK
+/// delimiter, EOF 7, intermission 3 (CanFdFrameBits::arbitration_bits minus the header).
+inline constexpr std::size_t kCanFdTailBits = 13;
+
 /// Duration of a CAN FD frame: arbitration bits at arbitration_bps, data bits at data_bps.
 double can_fd_frame_duration_s(const CanFdFrameBits& bits, double arbitration_bps, double data_bps);
 

@@ -239,4 +239,12 @@ bool Impairments::sample_frame_error(std::size_t n_bits) {
          frame_error_probability(config_.bit_error_rate, n_bits);
 }
 
+std::optional<std::size_t> Impairments::sample_first_error_bit(std::size_t n_bits) {
+  const double ber = config_.bit_error_rate;
+  if (ber <= 0.0 || n_bits == 0) return std::nullopt;
+  const std::size_t bit = std::geometric_distribution<std::size_t>(ber)(rng_);
+  if (bit >= n_bits) return std::nullopt;
+  return bit;
+}
+
 }  // namespace qlio::sim_link

@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <random>
 #include <span>
 #include <string>
@@ -73,6 +74,9 @@ class Impairments {
   /// Whether a frame of n_bits is hit by at least one bit error (when only its length matters,
   /// e.g. a CAN frame that is then destroyed by an error frame).
   bool sample_frame_error(std::size_t n_bits);
+  /// The first of n_bits hit by a bit error (0-based), nullopt when none is: one geometric draw
+  /// (as corrupt), so a frame is hit with frame_error_probability(ber, n_bits).
+  std::optional<std::size_t> sample_first_error_bit(std::size_t n_bits);
 
   bool active() const;
   const ImpairmentConfig& config() const { return config_; }

@@ -1,9 +1,11 @@
 #include "sim_link/link_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <stdexcept>
+#include <string>
 
 namespace qlio::sim_link {
 namespace {
@@ -99,6 +101,12 @@ std::size_t effective_tx_dl(const LinkConfig& config) {
 void validate(const LinkConfig& config) {
   require_non_negative_finite(config.latency_s, "latency_s");
   require_non_negative_finite(config.frame_gap_s, "frame_gap_s");
+  if (config.kind != LinkKind::kCan && config.kind != LinkKind::kCanFd &&
+      (Impairments(config.impairments).active() || !config.can_background.empty())) {
+    throw std::invalid_argument("link config: impairments and background traffic are modelled on " +
+                                std::string("CAN and CAN FD links only, not ") +
+                                std::string(to_string(config.kind)));
+  }
   switch (config.kind) {
     case LinkKind::kIdeal:
       return;
@@ -208,6 +216,83 @@ std::string to_string(const LinkConfig& config) {
       return std::string(to_string(config.kind)) + ":" + format_rate(config.bitrate_bps);
   }
   return "?";
+}
+
+namespace {
+
+[[noreturn]] void bad_background(std::string_view spec, std::string_view part,
+                                 std::string_view why) {
+  throw std::invalid_argument("background '" + std::string(spec) + "': '" + std::string(part) +
+                              "': " + std::string(why));
+}
+
+}  // namespace
+
+std::vector<CanBackgroundStream> parse_can_background_spec(std::string_view spec) {
+  std::vector<CanBackgroundStream> streams;
+  if (spec.empty() || spec == "none") return streams;
+  std::size_t start = 0;
+  while (start <= spec.size()) {
+    const std::size_t end = std::min(spec.find(',', start), spec.size());
+    const std::string part(spec.substr(start, end - start));
+    start = end + 1;
+    const std::size_t c1 = part.find(':');
+    const std::size_t c2 = c1 == std::string::npos ? c1 : part.find(':', c1 + 1);
+    if (c2 == std::string::npos || part.find(':', c2 + 1) != std::string::npos) {
+      bad_background(spec, part, "expected ID:PERIOD_MS:LEN");
+    }
+    const std::string id_text = part.substr(0, c1), period_text = part.substr(c1 + 1, c2 - c1 - 1),
+                      len_text = part.substr(c2 + 1);
+    CanBackgroundStream stream;
+    std::size_t used = 0;
+    unsigned long long id = 0;
+    try {
+      id = std::stoull(id_text, &used, 0);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (id_text.empty() || used != id_text.size() || id >= (1ULL << 29)) {
+      bad_background(spec, part, "the id must be a number below 2^29 (decimal or 0x hex)");
+    }
+    stream.id = static_cast<std::uint32_t>(id);
+    stream.extended = id > 0x7FF;
+    double period_ms = NAN;
+    try {
+      period_ms = std::stod(period_text, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (period_text.empty() || used != period_text.size() || !std::isfinite(period_ms) ||
+        !(period_ms > 0.0)) {
+      bad_background(spec, part, "the period must be a positive number of milliseconds");
+    }
+    stream.period_s = period_ms * 1e-3;
+    unsigned long len = 0;
+    try {
+      len = std::stoul(len_text, &used, 10);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (len_text.empty() || used != len_text.size() || len > 64) {
+      bad_background(spec, part, "the length must be 0..64 data bytes");
+    }
+    stream.len = len;
+    streams.push_back(stream);
+    if (end == spec.size()) break;
+  }
+  return streams;
+}
+
+std::string to_string(const std::vector<CanBackgroundStream>& streams) {
+  if (streams.empty()) return "none";
+  std::string out;
+  for (const CanBackgroundStream& s : streams) {
+    char buffer[64];
+    std::snprintf(buffer, sizeof buffer, "%s0x%X:%g:%zu", out.empty() ? "" : ",", s.id,
+                  s.period_s * 1e3, s.len);
+    out += buffer;
+  }
+  return out;
 }
 
 }  // namespace qlio::sim_link

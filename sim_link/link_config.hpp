@@ -6,6 +6,9 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <vector>
+
+#include "sim_link/impairments.hpp"
 
 namespace qlio::sim_link {
 
@@ -39,7 +42,27 @@ struct IsoTpConfig {
   double stmin_s = 0.0;
   /// Count the receiver's flow-control frames on the bus (they go the other way on the same bus).
   bool fc_on_bus = true;
+  /// CAN ids of the two ends' frames (what the daemons use: daemons/daemon_main.hpp); they
+  /// decide the arbitration against background traffic.
+  std::uint32_t coprocessor_tx_id = 0x7E0;
+  std::uint32_t host_tx_id = 0x7E8;
 };
+
+/// Periodic frames of another ECU on a CAN bus (background traffic): released at offset_s +
+/// k period_s, k = 0, 1, ...; a release while the previous one still waits queues behind it.
+struct CanBackgroundStream {
+  std::uint32_t id = 0x100;  ///< ids above 0x7FF are 29-bit
+  bool extended = false;
+  double period_s = 0.01;
+  double offset_s = 0.0;
+  std::size_t len = 8;  ///< data bytes; above 8 a CAN FD frame with BRS (CAN FD bus only)
+};
+
+/// Parses "ID:PERIOD_MS:LEN[,...]" (e.g. "0x100:10:8,0x300:5:8"; ID decimal or 0x hex, 29-bit
+/// when above 0x7FF; PERIOD_MS > 0; LEN 0..64). "" or "none": no streams. Throws
+/// std::invalid_argument naming the bad part.
+std::vector<CanBackgroundStream> parse_can_background_spec(std::string_view spec);
+std::string to_string(const std::vector<CanBackgroundStream>& streams);
 
 /// UART framing: COBS(message + CRC) + delimiter, each byte 8N1.
 struct UartConfig {
@@ -75,6 +98,10 @@ struct LinkConfig {
   SpiConfig spi{};
   /// Fixed latency added to every delivery (driver, interrupt, copy), in seconds.
   double latency_s = 0.0;
+  /// CAN / CAN FD only (sim_link::CanBusModel): bit errors, loss, delay/jitter per frame.
+  ImpairmentConfig impairments{};
+  /// CAN / CAN FD only: background traffic on the bus.
+  std::vector<CanBackgroundStream> can_background{};
 };
 
 /// The ISO-TP link data length in effect: isotp.tx_dl, or its default for the kind.
