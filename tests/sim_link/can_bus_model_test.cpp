@@ -2,12 +2,14 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <stdexcept>
 #include <vector>
 
 #include "sim_link/frame_timing.hpp"
+#include "sim_link/impairments.hpp"
 #include "sim_link/link_config.hpp"
 
 namespace qlio::sim_link {
@@ -306,6 +308,212 @@ TEST(CanBusModelTest, RefusesThePastAndInvalidFrames) {
   EXPECT_EQ(bus.pending(), 0u);
   EXPECT_NO_THROW(bus.submit(0, frame(0x1), 1.0));
   EXPECT_EQ(bus.pending(), 1u);
+}
+
+// ---- impairments ------------------------------------------------------------------------------
+
+CanBusConfig impaired(double bitrate_bps, const char* spec,
+                      CanErrorPosition position = CanErrorPosition::kFirstErrorBit) {
+  CanBusConfig config = classic(bitrate_bps);
+  config.impairments = parse_impairment_spec(spec);
+  config.error_position = position;
+  return config;
+}
+
+TEST(CanBusModelImpairments, ErrorFrameAndRetransmissionTakeTheirBits) {
+  // An 8-byte frame, 11-bit id, worst-case stuffing: 135 bits at 500 kbit/s (270 us). A CRC
+  // error is signalled after the ACK delimiter: the frame but EOF (7) and intermission (3) was
+  // sent, 125 bits, then 6 flag + 6 echo + 8 delimiter + 3 intermission = 23 bits: 148 bits,
+  // 296 us per failed attempt, and the frame re-arbitrates.
+  CanBusModel bus(impaired(500e3, "ber=2e-3,seed=3", CanErrorPosition::kEndOfFrame));
+  EXPECT_EQ(can_error_frame_bits(bus.config()), 23u);
+  constexpr int kFrames = 300;
+  for (int i = 0; i < kFrames; ++i) bus.submit(0, frame(0x123), 0.0);
+  const std::vector<CanTransmission> txs = bus.advance_to(10.0);
+  ASSERT_EQ(txs.size(), static_cast<std::size_t>(kFrames));  // every frame got through
+  std::uint64_t failed = 0;
+  double t_s = 0.0;
+  for (const CanTransmission& tx : txs) {
+    const std::uint32_t retries = tx.attempts - 1;
+    failed += retries;
+    EXPECT_NEAR(tx.t_first_start_s, t_s, kTimeTol);
+    EXPECT_NEAR(tx.t_start_s - tx.t_first_start_s, retries * 296 * kUs, kTimeTol);
+    EXPECT_NEAR(tx.t_end_s - tx.t_start_s, 270 * kUs, kTimeTol);
+    EXPECT_NEAR(tx.error_s, retries * 296 * kUs, kTimeTol);
+    EXPECT_EQ(tx.error_bits, retries * 148u);
+    EXPECT_FALSE(tx.lost);
+    t_s = tx.t_end_s;
+  }
+  // P(hit) = 1 - (1 - 2e-3)^132 = 0.23: about 90 of the 300 frames fail at least once.
+  EXPECT_GT(failed, 40u);
+  EXPECT_LT(failed, 160u);
+  const CanBusStats& stats = bus.stats();
+  EXPECT_EQ(stats.error_frames, failed);
+  EXPECT_EQ(stats.retransmissions, failed);
+  EXPECT_EQ(stats.frames, static_cast<std::uint64_t>(kFrames));
+  EXPECT_EQ(stats.bits, kFrames * 135u);
+  EXPECT_EQ(stats.error_bits, failed * 148u);
+  EXPECT_NEAR(stats.error_s, failed * 296 * kUs, 1e-9);
+  EXPECT_NEAR(stats.busy_s, kFrames * 270 * kUs + failed * 296 * kUs, 1e-9);
+  EXPECT_NEAR(t_s, stats.busy_s, 1e-9);  // back to back: no idle time
+}
+
+TEST(CanBusModelImpairments, AnErrorAtTheFirstFlippedBitCostsThatPrefix) {
+  // At BER 1e-4 a 135-bit frame fails with 1 - (1 - 1e-4)^132 = 1.3 %; each failed attempt lasts
+  // (k + 1) bits up to the flipped bit k (0 <= k < 132) plus the 23-bit error frame.
+  CanBusModel bus(impaired(1e6, "ber=1e-4,seed=11"));
+  constexpr int kFrames = 5000;
+  for (int i = 0; i < kFrames; ++i) bus.submit(i % 2, frame(0x100 + i % 2), 0.0);
+  const std::vector<CanTransmission> txs = bus.advance_to(100.0);
+  ASSERT_EQ(txs.size(), static_cast<std::size_t>(kFrames));
+  std::uint64_t failed = 0, error_bits = 0;
+  for (const CanTransmission& tx : txs) {
+    failed += tx.attempts - 1;
+    error_bits += tx.error_bits;
+    if (tx.attempts > 1) {
+      // Every failed attempt has between 1 + 23 and 132 + 23 bits.
+      EXPECT_GE(tx.error_bits, (tx.attempts - 1) * 24u);
+      EXPECT_LE(tx.error_bits, (tx.attempts - 1) * 155u);
+      EXPECT_NEAR(tx.error_s, static_cast<double>(tx.error_bits) / 1e6, kTimeTol);
+    }
+  }
+  const double expected = kFrames * frame_error_probability(1e-4, 132);  // 66
+  EXPECT_GT(static_cast<double>(failed), expected - 4 * std::sqrt(expected));
+  EXPECT_LT(static_cast<double>(failed), expected + 4 * std::sqrt(expected));
+  EXPECT_EQ(bus.stats().error_frames, failed);
+  EXPECT_EQ(bus.stats().error_bits, error_bits);
+  EXPECT_NEAR(bus.stats().busy_s, (kFrames * 135.0 + static_cast<double>(error_bits)) / 1e6, 1e-9);
+}
+
+TEST(CanBusModelImpairments, FdPrefixesRunAtBothRates) {
+  const CanBusConfig config = fd_bus(500e3, 2e6);
+  const CanBusFrame f = fd_frame(0x10, 64, true);
+  // 64 bytes, 11-bit id, worst case: 712 bits, 17 + 4 (stuffing) + 13 at 500k, 678 at 2M.
+  const CanFdFrameBits bits = can_fd_frame_bits(64, false, Stuffing::kWorstCase);
+  ASSERT_EQ(bits.arbitration_bits, 34u);
+  EXPECT_NEAR(can_bus_frame_prefix_s(config, f, 712), can_bus_frame_duration_s(config, f),
+              kTimeTol);
+  EXPECT_NEAR(can_bus_frame_prefix_s(config, f, 21), 21 / 500e3, kTimeTol);
+  EXPECT_NEAR(can_bus_frame_prefix_s(config, f, 121), 21 / 500e3 + 100 / 2e6, kTimeTol);
+  EXPECT_NEAR(can_bus_frame_prefix_s(config, f, 700), 21 / 500e3 + 678 / 2e6 + 1 / 500e3, kTimeTol);
+  EXPECT_THROW(can_bus_frame_prefix_s(config, f, 713), std::invalid_argument);
+  EXPECT_NEAR(can_bus_frame_prefix_s(config, fd_frame(0x10, 64, false), 100), 100 / 500e3,
+              kTimeTol);
+}
+
+TEST(CanBusModelImpairments, LostFramesAreFlaggedAndCounted) {
+  CanBusModel bus(impaired(1e6, "loss=0.1,seed=5"));
+  constexpr int kFrames = 2000;
+  for (int i = 0; i < kFrames; ++i) bus.submit(0, frame(0x100), 0.0);
+  const std::vector<CanTransmission> txs = bus.advance_to(10.0);
+  ASSERT_EQ(txs.size(), static_cast<std::size_t>(kFrames));  // the bus carried every one
+  std::uint64_t lost = 0;
+  for (const CanTransmission& tx : txs) lost += tx.lost ? 1 : 0;
+  EXPECT_EQ(bus.stats().frames_lost, lost);
+  // Binomial(2000, 0.1): 200 +- 13.4; 5 sigma.
+  EXPECT_GT(lost, 133u);
+  EXPECT_LT(lost, 267u);
+  EXPECT_EQ(bus.stats().error_frames, 0u);
+}
+
+TEST(CanBusModelImpairments, DelayIsAddedToTheDeliveryInBusOrder) {
+  CanBusModel bus(impaired(1e6, "delay=1ms,jitter=800us,seed=9"));
+  constexpr int kFrames = 2000;
+  for (int i = 0; i < kFrames; ++i) bus.submit(0, frame(0x100), 0.0);
+  const std::vector<CanTransmission> txs = bus.advance_to(10.0);
+  ASSERT_EQ(txs.size(), static_cast<std::size_t>(kFrames));
+  double sum_s = 0.0, previous_s = 0.0;
+  for (std::size_t i = 0; i < txs.size(); ++i) {
+    EXPECT_NEAR(txs[i].t_end_s, (i + 1) * 135 * kUs, 1e-9);  // bus time is unchanged
+    EXPECT_GE(txs[i].t_deliver_s, txs[i].t_end_s);
+    EXPECT_GE(txs[i].t_deliver_s, previous_s);  // never overtakes
+    previous_s = txs[i].t_deliver_s;
+    sum_s += txs[i].t_deliver_s - txs[i].t_end_s;
+  }
+  // U(0.2 ms, 1.8 ms), then held back behind earlier frames: the mean is at least 1 ms.
+  EXPECT_GT(sum_s / kFrames, 1e-3);
+  EXPECT_LT(sum_s / kFrames, 1.8e-3);
+}
+
+// ---- background traffic -----------------------------------------------------------------------
+
+TEST(CanBusModelBackground, ALowerPriorityFrameWaitsForTheReleasedBackgroundFrames) {
+  // Two streams released together every 10 ms (ids 0x100 and 0x101, 8 bytes: 270 us each at 500
+  // kbit/s). A frame of id 0x200 ready at a release instant waits for both: the worst-case
+  // queuing delay w = C_0x100 + C_0x101 = 540 us; a frame of id 0x080 waits for neither.
+  CanBusConfig config = classic(500e3);
+  config.background = parse_can_background_spec("0x100:10:8,0x101:10:8");
+  CanBusModel bus(config);
+  bus.advance_to(5e-3);
+  bus.submit(0, frame(0x200), 10e-3);
+  std::vector<CanTransmission> txs = bus.advance_to(15e-3);
+  ASSERT_EQ(ids(txs), (std::vector<std::uint32_t>{0x100, 0x101, 0x200}));
+  EXPECT_NEAR(txs[2].t_start_s - txs[2].t_ready_s, 540 * kUs, kTimeTol);
+  EXPECT_TRUE(CanBusModel::is_background_node(txs[0].node));
+  EXPECT_EQ(txs[0].node, CanBusModel::background_node(0));
+  bus.submit(0, frame(0x080), 20e-3);
+  txs = bus.advance_to(25e-3);
+  ASSERT_EQ(ids(txs), (std::vector<std::uint32_t>{0x080, 0x100, 0x101}));
+  EXPECT_NEAR(txs[0].t_start_s - txs[0].t_ready_s, 0.0, kTimeTol);
+  // The background frames lost the arbitration to it: they start after its 270 us.
+  EXPECT_NEAR(txs[1].t_start_s, 20e-3 + 270 * kUs, kTimeTol);
+}
+
+TEST(CanBusModelBackground, BusLoadIsTheSumOfCOverT) {
+  // 0x100 every 10 ms and 0x200 every 2 ms, 8 bytes at 500 kbit/s: 270/10000 + 270/2000 = 16.2 %.
+  CanBusConfig config = classic(500e3);
+  config.background = parse_can_background_spec("0x100:10:8,0x200:2:8");
+  CanBusModel bus(config);
+  std::size_t n = 0;
+  for (double t_s = 0.05; t_s <= 1.0 + 1e-9; t_s += 0.05) n += bus.advance_to(t_s).size();
+  // Releases at 0..0.99 (100) and 0..0.998 (500), the ones at 1.0 still on the wire / queued.
+  EXPECT_EQ(n, 600u);
+  EXPECT_EQ(bus.stats().background_frames, 600u);
+  EXPECT_NEAR(bus.stats().utilization(1.0), 0.162, 1e-9);
+  EXPECT_NEAR(bus.stats().background_busy_s, bus.stats().busy_s, kTimeTol);
+}
+
+TEST(CanBusModelBackground, SpecsAndRefusals) {
+  const auto streams = parse_can_background_spec("0x100:10:8,1000:0.5:0,0x1234567:20:64");
+  ASSERT_EQ(streams.size(), 3u);
+  EXPECT_EQ(streams[1].id, 1000u);
+  EXPECT_FALSE(streams[1].extended);
+  EXPECT_DOUBLE_EQ(streams[1].period_s, 0.5e-3);
+  EXPECT_EQ(streams[1].len, 0u);
+  EXPECT_TRUE(streams[2].extended);
+  EXPECT_EQ(streams[2].len, 64u);
+  EXPECT_EQ(to_string(streams), "0x100:10:8,0x3E8:0.5:0,0x1234567:20:64");
+  EXPECT_TRUE(parse_can_background_spec("none").empty());
+  for (const char* bad : {"0x100:10", "0x100:0:8", "0x100:-1:8", "x:10:8", "0x100:10:65",
+                          "0x20000000:10:8", "0x100:10:8:1", "0x100:10:8,"}) {
+    SCOPED_TRACE(bad);
+    EXPECT_THROW(parse_can_background_spec(bad), std::invalid_argument);
+  }
+  CanBusConfig config = classic(500e3);
+  config.background = parse_can_background_spec("0x100:10:12");  // CAN FD on a classic bus
+  EXPECT_THROW(CanBusModel{config}, std::invalid_argument);
+  config = fd_bus(500e3, 2e6);
+  config.background = parse_can_background_spec("0x100:10:12");  // 12: a valid FD length
+  EXPECT_NO_THROW(CanBusModel{config});
+  config.background = parse_can_background_spec("0x100:10:13");
+  EXPECT_THROW(CanBusModel{config}, std::invalid_argument);
+}
+
+TEST(CanBusModelBackground, TheTimeOriginMovesOnlyOnAQuietBus) {
+  CanBusModel quiet(classic(1e6));
+  quiet.submit(0, frame(0x1), 1.0);
+  EXPECT_THROW(quiet.reset_time_origin(), std::logic_error);
+  quiet.advance_to(2.0);
+  quiet.reset_time_origin();
+  EXPECT_EQ(quiet.now_s(), 0.0);
+  quiet.submit(0, frame(0x1), 0.0);
+  const auto txs = quiet.advance_to(1.0);
+  ASSERT_EQ(txs.size(), 1u);
+  EXPECT_EQ(txs[0].t_start_s, 0.0);
+  CanBusConfig config = classic(1e6);
+  config.background = parse_can_background_spec("0x100:10:8");
+  CanBusModel busy(config);
+  EXPECT_THROW(busy.reset_time_origin(), std::logic_error);
 }
 
 }  // namespace

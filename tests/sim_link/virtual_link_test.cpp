@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 
 namespace qlio::sim_link {
 namespace {
@@ -181,6 +182,117 @@ TEST(VirtualLink, IsDeterministic) {
     return t;
   };
   EXPECT_EQ(run(), run());
+}
+
+// ---- CAN on CanBusModel -----------------------------------------------------------------------
+
+TEST(VirtualLinkCanBus, ALoneMessageTakesExactlyTheMessageTiming) {
+  // The oracle: message_timing's closed sums. The bus model gives the same doubles.
+  for (const char* spec : {"can:500k", "can:1M", "canfd:500k/2M", "canfd:1M/5M"}) {
+    for (const std::size_t bytes : {1, 7, 8, 62, 63, 1500, 5000}) {
+      for (const int variant : {0, 1, 2}) {
+        LinkConfig config = parse_link_spec(spec);
+        if (variant == 1) config.isotp.block_size = 4, config.isotp.stmin_s = 100e-6;
+        if (variant == 2) config.frame_gap_s = 30e-6, config.isotp.padding = false;
+        SCOPED_TRACE(std::string(spec) + " " + std::to_string(bytes) + " v" +
+                     std::to_string(variant));
+        const MessageTiming timing = message_timing(config, bytes);
+        VirtualLink link(config);
+        const double t_ready_s = 3.7;
+        const Delivery d = link.send(End::kHost, bytes, t_ready_s);
+        EXPECT_EQ(d.t_start_s, t_ready_s);
+        EXPECT_EQ(d.t_delivered_s, t_ready_s + timing.delivery_s);
+        EXPECT_EQ(link.medium_free_at_s(End::kHost), t_ready_s + timing.occupancy_s);
+        EXPECT_EQ(d.frames, timing.frames);
+        EXPECT_EQ(d.fc_frames, timing.fc_frames);
+        EXPECT_EQ(d.wire_bits, timing.wire_bits);
+        EXPECT_EQ(d.data_bytes, timing.data_bytes);
+        EXPECT_EQ(link.stats(End::kHost).busy_s, timing.wire_time_s);
+        EXPECT_FALSE(d.lost);
+        EXPECT_EQ(d.error_frames, 0u);
+        ASSERT_NE(link.can_bus_stats(), nullptr);
+        EXPECT_EQ(link.can_bus_stats()->frames, timing.frames + timing.fc_frames);
+        EXPECT_EQ(link.can_bus_stats()->bits, timing.wire_bits);
+      }
+    }
+  }
+}
+
+TEST(VirtualLinkCanBus, BackgroundTrafficDelaysTheMessageByItsFrames) {
+  // Background 0x100 every 1 ms, 8 bytes, 270 us at 500 kbit/s, against a 62-byte message from
+  // the co-processor (id 0x7E0, lower priority): FF, FC, 8 CFs of 270 us each. Every background
+  // release finds the bus busy or idle, never preempts: the message's frames are delayed by the
+  // background frames that win an arbitration, so the delivery is the message time plus a whole
+  // number of background frames.
+  LinkConfig config = parse_link_spec("can:500k");
+  const MessageTiming alone = message_timing(config, 62);
+  config.can_background = parse_can_background_spec("0x100:1:8");
+  VirtualLink link(config);
+  const Delivery d = link.send(End::kCoprocessor, 62, 0.0);
+  // The first background frame is released at 0 together with the FF: it wins (0x100 < 0x7E0).
+  EXPECT_NEAR(d.t_start_s, 270e-6, kEps);
+  const double extra_s = d.t_delivered_s - alone.delivery_s;
+  const double frames = extra_s / 270e-6;
+  EXPECT_NEAR(frames, std::round(frames), 1e-6);
+  // The message takes 10 x 270 us = 2.7 ms: releases at 0, 1 and 2 ms (and 3 ms if it has not
+  // ended by then) each cost one background frame.
+  EXPECT_GE(std::round(frames), 3.0);
+  EXPECT_LE(std::round(frames), 4.0);
+  const CanBusStats& bus = *link.can_bus_stats();
+  EXPECT_EQ(bus.background_frames, static_cast<std::uint64_t>(std::round(frames)));
+  EXPECT_EQ(bus.frames, bus.background_frames + alone.frames + alone.fc_frames);
+}
+
+TEST(VirtualLinkCanBus, BitErrorsDelayMessagesButNeverLoseThem) {
+  LinkConfig config = parse_link_spec("can:500k");
+  config.impairments = parse_impairment_spec("ber=1e-4,seed=21");
+  const MessageTiming timing = message_timing(config, 1500);
+  VirtualLink link(config);
+  std::uint64_t error_frames = 0;
+  double t_s = 0.0;
+  for (int i = 0; i < 40; ++i) {
+    const Delivery d = link.send(i % 2 == 0 ? End::kCoprocessor : End::kHost, 1500, t_s);
+    EXPECT_FALSE(d.lost);
+    EXPECT_EQ(d.frames, timing.frames);
+    // Each error costs its bits (aborted frame + error frame) at the bit rate, nothing else.
+    EXPECT_NEAR(d.t_delivered_s - d.t_start_s,
+                timing.delivery_s + static_cast<double>(d.error_bits) / 500e3, 1e-9);
+    error_frames += d.error_frames;
+    t_s = d.t_delivered_s;
+  }
+  // 40 x 216 frames of ~132 exposed bits at 1e-4: about 114 error frames.
+  EXPECT_GT(error_frames, 60u);
+  EXPECT_EQ(link.total_stats().error_frames, error_frames);
+  EXPECT_EQ(link.can_bus_stats()->error_frames, error_frames);
+  EXPECT_EQ(link.can_bus_stats()->retransmissions, error_frames);
+  EXPECT_EQ(link.total_stats().messages_lost, 0u);
+}
+
+TEST(VirtualLinkCanBus, ALostFrameLosesItsMessage) {
+  LinkConfig config = parse_link_spec("canfd:1M/5M");
+  config.impairments = parse_impairment_spec("loss=0.01,seed=4");
+  VirtualLink link(config);
+  std::uint64_t lost = 0;
+  double t_s = 0.0;
+  for (int i = 0; i < 200; ++i) {
+    const Delivery d = link.send(End::kCoprocessor, 1500, t_s);
+    lost += d.lost ? 1 : 0;
+    t_s = link.medium_free_at_s(End::kCoprocessor);
+  }
+  // 25 frames per message at 1 %: 22 % of the messages lose one (a lost FF or FC ends it early).
+  EXPECT_EQ(link.total_stats().messages_lost, lost);
+  EXPECT_GT(lost, 20u);
+  EXPECT_LT(lost, 70u);
+  EXPECT_GE(link.can_bus_stats()->frames_lost, lost);
+}
+
+TEST(VirtualLinkCanBus, ImpairmentsOnOtherLinksAreRefused) {
+  LinkConfig config = parse_link_spec("uart:921600");
+  config.impairments = parse_impairment_spec("ber=1e-4");
+  EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
+  config = parse_link_spec("spi:10M");
+  config.can_background = parse_can_background_spec("0x100:10:8");
+  EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
 }
 
 }  // namespace
