@@ -34,6 +34,7 @@ add_subdirectory(coprocessor)
 add_subdirectory(host)
 add_subdirectory(pipeline)
 add_subdirectory(daemons)  # real-time drivers of the sans-IO nodes
+add_subdirectory(captures)  # capture analysis (qlio capture)
 add_subdirectory(cli)
 add_subdirectory(fuzz)  # libFuzzer targets, clang only (guarded inside; scripts/fuzz.sh)
 
