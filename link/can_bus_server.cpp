@@ -4,28 +4,24 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include <algorithm>
 #include <boost/asio/local/stream_protocol.hpp>
 #include <boost/asio/read.hpp>
-#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/write.hpp>
 #include <cerrno>
-#include <chrono>
 #include <deque>
 #include <map>
-#include <optional>
 #include <system_error>
 #include <utility>
 #include <vector>
 
 #include "link/can_bus_wire.hpp"
 #include "link/errors.hpp"
+#include "link/real_time_can_bus.hpp"
 #include "sim_link/link_config.hpp"
 
 namespace qlio::link {
 namespace {
 
-using Clock = std::chrono::steady_clock;
 using Socket = boost::asio::local::stream_protocol::socket;
 
 [[noreturn]] void throw_listen_error(const std::string& path, const std::string& why) {
@@ -66,21 +62,17 @@ class CanBusServer::Impl : public std::enable_shared_from_this<Impl> {
   Impl(boost::asio::io_context& io, CanBusServerConfig config)
       : io_(io),
         config_(std::move(config)),
-        model_(config_.bus),
-        acceptor_(io),
-        timer_(io),
-        epoch_(Clock::now()) {}
+        bus_(io, config_.bus, [this](const RealTimeCanDelivery& d) { deliver(d); }),
+        acceptor_(io) {}
 
   void listen();
   void close();
-  double now_s() const { return std::chrono::duration<double>(Clock::now() - epoch_).count(); }
+  double now_s() const { return bus_.now_s(); }
 
   boost::asio::io_context& io_;
   CanBusServerConfig config_;
-  sim_link::CanBusModel model_;
+  RealTimeCanBus bus_;  ///< the model on the steady clock
   boost::asio::local::stream_protocol::acceptor acceptor_;
-  boost::asio::steady_timer timer_;
-  Clock::time_point epoch_;
   CaptureHook hook_;
   std::map<std::size_t, std::shared_ptr<Session>> sessions_;
   CanBusServerStats stats_;
@@ -89,18 +81,12 @@ class CanBusServer::Impl : public std::enable_shared_from_this<Impl> {
   bool closed_ = false;
 
  private:
-  uint64_t to_ns(double t_s) const;
   void start_accept();
   void start_read(const std::shared_ptr<Session>& session);
   void on_record(const std::shared_ptr<Session>& session);
   void start_write(const std::shared_ptr<Session>& session);
   void drop(const std::shared_ptr<Session>& session);
-  /// The model's time for an event now (never behind the model).
-  double model_now_s() const { return std::max(now_s(), model_.now_s()); }
-  /// Runs the model up to t_s, delivers what ended, re-arms the timer for the next event.
-  void pump(double t_s);
-  void deliver(const sim_link::CanTransmission& tx);
-  void schedule();
+  void deliver(const RealTimeCanDelivery& delivery);
 };
 
 void CanBusServer::Impl::listen() {
@@ -122,17 +108,10 @@ void CanBusServer::Impl::close() {
   closed_ = true;
   boost::system::error_code ignored;
   acceptor_.close(ignored);
-  timer_.cancel();
+  bus_.close();
   for (auto& [node, session] : sessions_) session->socket.close(ignored);
   sessions_.clear();
   if (listening_) ::unlink(config_.socket_path.c_str());
-}
-
-uint64_t CanBusServer::Impl::to_ns(double t_s) const {
-  const auto t =
-      epoch_ + std::chrono::round<std::chrono::nanoseconds>(std::chrono::duration<double>(t_s));
-  return static_cast<uint64_t>(
-      std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count());
 }
 
 void CanBusServer::Impl::start_accept() {
@@ -169,11 +148,7 @@ void CanBusServer::Impl::on_record(const std::shared_ptr<Session>& session) {
     drop(session);
     return;
   }
-  // Submitted at its arrival; the model only lets it compete for starts from then on, also when
-  // the timer for an earlier start is late.
-  const double t_s = model_now_s();
-  model_.submit(session->node, to_bus_frame(frame), t_s);
-  pump(t_s);
+  bus_.submit(session->node, frame);
   start_read(session);
 }
 
@@ -198,22 +173,16 @@ void CanBusServer::Impl::drop(const std::shared_ptr<Session>& session) {
   if (sessions_.erase(session->node) == 0) return;
   boost::system::error_code ignored;
   session->socket.close(ignored);
-  model_.remove_node(session->node);
+  bus_.remove_node(session->node);
   stats_.clients_disconnected += 1;
 }
 
-void CanBusServer::Impl::pump(double t_s) {
-  for (const sim_link::CanTransmission& tx : model_.advance_to(t_s)) deliver(tx);
-  schedule();
-}
-
-void CanBusServer::Impl::deliver(const sim_link::CanTransmission& tx) {
-  const CanFrame frame = from_bus_frame(tx.frame);
-  const uint64_t t_end_ns = to_ns(tx.t_end_s);
-  if (hook_) hook_({tx.node, frame, tx.t_start_s, tx.t_end_s, t_end_ns});
-  const CanBusDeliveryRecord record = encode_can_bus_delivery(frame, t_end_ns);
+void CanBusServer::Impl::deliver(const RealTimeCanDelivery& d) {
+  if (hook_) hook_(d);
+  if (d.lost) return;
+  const CanBusDeliveryRecord record = encode_can_bus_delivery(d.frame, d.t_end_ns);
   for (auto& [node, session] : sessions_) {
-    if (node == tx.node) continue;
+    if (node == d.node) continue;
     if (session->outbox.size() >= config_.max_queued_deliveries) {
       stats_.deliveries_dropped += 1;
       continue;
@@ -221,17 +190,6 @@ void CanBusServer::Impl::deliver(const sim_link::CanTransmission& tx) {
     session->outbox.push_back(record);
     start_write(session);
   }
-}
-
-void CanBusServer::Impl::schedule() {
-  const std::optional<double> next_s = model_.next_event_s();
-  if (!next_s) return;
-  timer_.expires_at(epoch_ +
-                    std::chrono::ceil<Clock::duration>(std::chrono::duration<double>(*next_s)));
-  timer_.async_wait([self = shared_from_this()](boost::system::error_code ec) {
-    if (ec || self->closed_) return;
-    self->pump(self->model_now_s());
-  });
 }
 
 CanBusServer::CanBusServer(boost::asio::io_context& io, CanBusServerConfig config)
@@ -249,7 +207,7 @@ std::size_t CanBusServer::client_count() const { return impl_->sessions_.size();
 
 CanBusServerStats CanBusServer::stats() const {
   CanBusServerStats stats = impl_->stats_;
-  stats.bus = impl_->model_.stats();
+  stats.bus = impl_->bus_.stats();
   return stats;
 }
 

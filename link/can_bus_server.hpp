@@ -17,6 +17,7 @@
 #include <string>
 
 #include "link/can_frame.hpp"
+#include "link/real_time_can_bus.hpp"
 #include "sim_link/can_bus_model.hpp"
 
 namespace qlio::link {
@@ -29,14 +30,9 @@ struct CanBusServerConfig {
   std::size_t max_queued_deliveries = 8192;
 };
 
-/// One frame as it crossed the bus.
-struct CanBusServerRecord {
-  std::size_t node = 0;  ///< the sending client (accept order, from 0)
-  CanFrame frame;
-  double t_start_s = 0.0;  ///< seconds since the server started
-  double t_end_s = 0.0;    ///< end of the intermission: when the others receive it
-  uint64_t t_end_ns = 0;   ///< t_end on the steady clock, as in the delivery records
-};
+/// One frame as it crossed the bus (node: the sending client, accept order from 0; times since
+/// the server started; t_end_ns on the steady clock, as in the delivery records).
+using CanBusServerRecord = RealTimeCanDelivery;
 
 struct CanBusServerStats {
   uint64_t clients_accepted = 0;
