@@ -17,7 +17,6 @@
 #include "link/can_bus_wire.hpp"
 #include "link/errors.hpp"
 #include "link/real_time_can_bus.hpp"
-#include "sim_link/link_config.hpp"
 
 namespace qlio::link {
 namespace {
@@ -216,12 +215,7 @@ const std::string& CanBusServer::socket_path() const { return impl_->config_.soc
 double CanBusServer::now_s() const { return impl_->now_s(); }
 
 std::string CanBusServer::describe() const {
-  const sim_link::CanBusConfig& bus = impl_->config_.bus;
-  const std::string rates = bus.fd
-                                ? fmt::format("canfd:{}/{}", sim_link::format_rate(bus.bitrate_bps),
-                                              sim_link::format_rate(bus.data_bitrate_bps))
-                                : "can:" + sim_link::format_rate(bus.bitrate_bps);
-  return fmt::format("canbus-server:{} {}", impl_->config_.socket_path, rates);
+  return fmt::format("canbus-server:{} {}", impl_->config_.socket_path, impl_->bus_.describe());
 }
 
 }  // namespace qlio::link

@@ -1,5 +1,7 @@
 #include "link/real_time_can_bus.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <boost/asio/steady_timer.hpp>
 #include <chrono>
@@ -7,6 +9,7 @@
 #include <utility>
 
 #include "link/can_bus_wire.hpp"
+#include "sim_link/link_config.hpp"
 
 namespace qlio::link {
 namespace {
@@ -92,5 +95,12 @@ sim_link::CanBusStats RealTimeCanBus::stats() const { return impl_->model_.stats
 double RealTimeCanBus::now_s() const { return impl_->now_s(); }
 
 uint64_t RealTimeCanBus::to_ns(double t_s) const { return impl_->to_ns(t_s); }
+
+std::string RealTimeCanBus::describe() const {
+  const sim_link::CanBusConfig& bus = config();
+  if (!bus.fd) return "can:" + sim_link::format_rate(bus.bitrate_bps);
+  return fmt::format("canfd:{}/{}", sim_link::format_rate(bus.bitrate_bps),
+                     sim_link::format_rate(bus.data_bitrate_bps));
+}
 
 }  // namespace qlio::link

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <string>
 
 #include "link/can_frame.hpp"
 #include "sim_link/can_bus_model.hpp"
@@ -57,6 +58,8 @@ class RealTimeCanBus {
   double now_s() const;
   /// A time on that axis as CLOCK_MONOTONIC nanoseconds.
   uint64_t to_ns(double t_s) const;
+  /// The bus as a link spec: "can:500k" or "canfd:1M/5M".
+  std::string describe() const;
 
   class Impl;  ///< shared with the timer's handler
 

@@ -6,20 +6,27 @@
 //   qlio-link --link uart:921600 --dev-coprocessor PATH --dev-host PATH [--impair SPEC]
 //       [--capture F.pcapng]
 //       two ptys bridged at the baud rate with the impairments (delay/jitter, loss, bit errors).
+//   qlio-link --link can:500k|canfd:1M/5M --bridge vcan0,vcan1 [--capture F.pcap] [--candump F.log]
+//       two SocketCAN interfaces joined into one emulated bus (both directions share it): a frame
+//       read on either is forwarded to the other at the end of its modelled transmission.
 // It runs until SIGINT/SIGTERM, then writes --report (JSON) and closes the captures.
 
 #include <fmt/format.h>
 
 #include <CLI/CLI.hpp>
+#include <array>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 #include <chrono>
 #include <fstream>
 #include <memory>
 #include <optional>
+#include <system_error>
 
+#include "link/can_bridge.hpp"
 #include "link/can_bus_server.hpp"
 #include "link/capture.hpp"
+#include "link/socketcan_channel.hpp"
 #include "link/uart_bridge.hpp"
 #include "link/uart_framing.hpp"
 #include "sim_link/link_config.hpp"
@@ -31,6 +38,7 @@ using qlio::sim_link::LinkKind;
 struct Options {
   std::string link;
   std::string socket_path;
+  std::string bridge;  ///< "IFACE0,IFACE1": SocketCAN bridge instead of the userspace bus
   std::string dev_coprocessor, dev_host;
   std::string impair = "none";
   std::string stuffing = "worst";
@@ -67,8 +75,78 @@ void wait_for_signal(boost::asio::io_context& io, const std::function<void()>& o
   io.run();
 }
 
+/// The --capture pcap and --candump log of a CAN link: every frame at the end of its transmission.
+class CanCaptures {
+ public:
+  explicit CanCaptures(const Options& o) {
+    if (!o.capture.empty()) pcap_.emplace(o.capture);
+    if (!o.candump.empty()) candump_.emplace(o.candump);
+  }
+  void write(const qlio::link::RealTimeCanDelivery& r) {
+    const int64_t t_ns = static_cast<int64_t>(r.t_end_ns) + wall_.offset_ns;
+    if (pcap_) pcap_->write_ns(t_ns, r.frame);
+    if (candump_) candump_->write_ns(t_ns, r.frame);
+  }
+
+ private:
+  std::optional<qlio::link::CanPcapWriter> pcap_;
+  std::optional<qlio::link::CandumpWriter> candump_;
+  WallClock wall_;
+};
+
+/// A bridge side: CAN FD frames enabled where the interface has the FD MTU (on a classic bus too,
+/// so that FD frames arriving there are seen and counted instead of silently filtered).
+std::shared_ptr<qlio::link::SocketCanChannel> open_bridge_side(boost::asio::io_context& io,
+                                                               const std::string& name,
+                                                               bool fd_bus) {
+  try {
+    return std::make_shared<qlio::link::SocketCanChannel>(
+        io, qlio::link::SocketCanConfig{.interface_name = name, .fd = true});
+  } catch (const std::system_error&) {
+    if (fd_bus) throw;
+    return std::make_shared<qlio::link::SocketCanChannel>(
+        io, qlio::link::SocketCanConfig{.interface_name = name, .fd = false});
+  }
+}
+
+int run_bridge(const Options& o, const qlio::sim_link::LinkConfig& link) {
+  const std::size_t comma = o.bridge.find(',');
+  if (comma == std::string::npos || comma == 0 || comma + 1 == o.bridge.size() ||
+      o.bridge.find(',', comma + 1) != std::string::npos) {
+    throw CLI::ValidationError("--bridge", "expected IFACE0,IFACE1 (e.g. vcan0,vcan1)");
+  }
+  if (o.impair != "none") {
+    throw CLI::ValidationError("--impair", "not modelled on the SocketCAN bridge yet");
+  }
+  qlio::sim_link::CanBusConfig bus = qlio::sim_link::can_bus_config(link);
+  if (o.stuffing == "exact") bus.stuffing = qlio::sim_link::CanBusStuffing::kExact;
+  boost::asio::io_context io;
+  const std::array<std::string, 2> names = {o.bridge.substr(0, comma), o.bridge.substr(comma + 1)};
+  qlio::link::CanBridge bridge(
+      io, {open_bridge_side(io, names[0], bus.fd), open_bridge_side(io, names[1], bus.fd)}, bus);
+  CanCaptures captures(o);
+  bridge.set_capture_hook([&](const qlio::link::RealTimeCanDelivery& r) { captures.write(r); });
+  announce(o, bridge.describe());
+  wait_for_signal(io, [&] { bridge.close(); });
+  const qlio::link::CanBridgeStats stats = bridge.stats();
+  const double span_s = bridge.now_s();
+  write_text(o.report,
+             fmt::format("{{\"link\": \"{}\", \"bridge\": [\"{}\", \"{}\"], \"frames\": {}, "
+                         "\"bits\": {}, \"busy_s\": {:.6f}, \"span_s\": {:.6f}, "
+                         "\"utilization\": {:.6f}, \"frames_forwarded\": [{}, {}], "
+                         "\"frames_rejected\": [{}, {}], \"write_errors\": [{}, {}]}}\n",
+                         qlio::sim_link::to_string(link), names[0], names[1], stats.bus.frames,
+                         stats.bus.bits, stats.bus.busy_s, span_s,
+                         span_s > 0 ? stats.bus.busy_s / span_s : 0.0, stats.frames_forwarded[0],
+                         stats.frames_forwarded[1], stats.frames_rejected[0],
+                         stats.frames_rejected[1], stats.write_errors[0], stats.write_errors[1]));
+  return 0;
+}
+
 int run_can(const Options& o, const qlio::sim_link::LinkConfig& link) {
-  if (o.socket_path.empty()) throw CLI::ValidationError("--socket", "required for a CAN link");
+  if (!o.bridge.empty()) return run_bridge(o, link);
+  if (o.socket_path.empty())
+    throw CLI::ValidationError("--socket", "required for a CAN link (or --bridge)");
   if (o.impair != "none") {
     throw CLI::ValidationError("--impair", "CAN impairments are not modelled yet (UART only)");
   }
@@ -78,16 +156,8 @@ int run_can(const Options& o, const qlio::sim_link::LinkConfig& link) {
   if (o.stuffing == "exact") config.bus.stuffing = qlio::sim_link::CanBusStuffing::kExact;
   boost::asio::io_context io;
   qlio::link::CanBusServer server(io, config);
-  std::optional<qlio::link::CanPcapWriter> pcap;
-  std::optional<qlio::link::CandumpWriter> candump;
-  if (!o.capture.empty()) pcap.emplace(o.capture);
-  if (!o.candump.empty()) candump.emplace(o.candump);
-  const WallClock wall;
-  server.set_capture_hook([&](const qlio::link::CanBusServerRecord& r) {
-    const int64_t t_ns = static_cast<int64_t>(r.t_end_ns) + wall.offset_ns;
-    if (pcap) pcap->write_ns(t_ns, r.frame);
-    if (candump) candump->write_ns(t_ns, r.frame);
-  });
+  CanCaptures captures(o);
+  server.set_capture_hook([&](const qlio::link::CanBusServerRecord& r) { captures.write(r); });
   announce(o, fmt::format("{} bus on {}", qlio::sim_link::to_string(link), o.socket_path));
   wait_for_signal(io, [&] { server.close(); });
   const auto stats = server.stats();
@@ -164,6 +234,8 @@ int main(int argc, char** argv) {
   app.add_option("--link", o.link, "can:RATE | canfd:ARB/DATA | uart:BAUD (docs/links.md)")
       ->required();
   app.add_option("--socket", o.socket_path, "CAN: the bus socket the daemons connect to");
+  app.add_option("--bridge", o.bridge,
+                 "CAN: bridge two SocketCAN interfaces (IFACE0,IFACE1, e.g. vcan0,vcan1) instead");
   app.add_option("--stuffing", o.stuffing, "CAN: bit stuffing, worst (Davis) or exact")
       ->check(CLI::IsMember({"worst", "exact"}))
       ->capture_default_str();
