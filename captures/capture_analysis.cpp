@@ -8,11 +8,13 @@
 #include <map>
 #include <stdexcept>
 
+#include "link/can_bus_wire.hpp"
 #include "link/errors.hpp"
 #include "link/isotp.hpp"
 #include "link/spi_framing.hpp"
 #include "link/uart_framing.hpp"
 #include "protocol/codec.hpp"
+#include "sim_link/can_bus_model.hpp"
 #include "sim_link/frame_timing.hpp"
 
 namespace qlio::captures {
@@ -229,19 +231,12 @@ class Analyzer {
     return c;
   }
 
+  /// On-wire bits and bus time of a frame: the bus model's (classic frames stuffed exactly on
+  /// their real bits, CAN FD by the length formula), intermission included.
   std::pair<uint64_t, double> can_bits(const link::CanFrame& frame) const {
-    const sim_link::LinkConfig& link = config_.link;
-    if (!frame.fd) {
-      const std::size_t bits =
-          sim_link::can_frame_bits_exact(frame.id, frame.extended, frame.payload());
-      return {bits, static_cast<double>(bits) / link.bitrate_bps};
-    }
-    const sim_link::CanFdFrameBits bits =
-        sim_link::can_fd_frame_bits(frame.len, frame.extended, link.stuffing);
-    const double busy_s =
-        frame.brs ? sim_link::can_fd_frame_duration_s(bits, link.bitrate_bps, link.data_bitrate_bps)
-                  : static_cast<double>(bits.total_bits()) / link.bitrate_bps;
-    return {bits.total_bits(), busy_s};
+    const sim_link::CanBusFrame bus_frame = link::to_bus_frame(frame);
+    return {sim_link::can_bus_frame_bits(can_bus_, bus_frame),
+            sim_link::can_bus_frame_duration_s(can_bus_, bus_frame)};
   }
 
   void drain_receive_errors(IsoTpSide& side) {
@@ -255,6 +250,11 @@ class Analyzer {
   }
 
   void run_can() {
+    can_bus_ = sim_link::can_bus_config(config_.link);
+    can_bus_.fd = true;  // an FD frame in a classic-CAN capture is counted, not refused
+    can_bus_.stuffing = config_.link.stuffing == sim_link::Stuffing::kNone
+                            ? sim_link::CanBusStuffing::kNone
+                            : sim_link::CanBusStuffing::kExact;
     std::array<IsoTpSide, 2> sides;
     const uint32_t ids[2] = {config_.coprocessor_can_id, config_.host_can_id};
     sides[0].engine = std::make_unique<link::IsoTpEngine>(passive_config(ids[0], ids[1]));
@@ -625,6 +625,7 @@ class Analyzer {
   const AnalysisConfig& config_;
   CaptureAnalysis result_;
   int64_t base_ns_ = 0;
+  sim_link::CanBusConfig can_bus_;
   std::vector<WireFrame> frames_;
   std::vector<MessageRecord> messages_;
 };

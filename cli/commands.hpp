@@ -11,6 +11,7 @@ void add_eval_command(CLI::App& app);
 void add_inspect_command(CLI::App& app);
 void add_run_command(CLI::App& app);
 void add_sweep_command(CLI::App& app);
+void add_capture_command(CLI::App& app);
 
 /// Runs the front command with the given arguments; returns the process exit code.
 int run_main(int argc, char** argv);

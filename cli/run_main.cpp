@@ -14,6 +14,7 @@ int run_main(int argc, char** argv) {
   add_inspect_command(app);
   add_run_command(app);
   add_sweep_command(app);
+  add_capture_command(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

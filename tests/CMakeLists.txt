@@ -33,5 +33,6 @@ qlio_add_test_binary(host qlio::dataset)
 qlio_add_test_binary(pipeline qlio::dataset)
 qlio_add_test_binary(daemons SERIAL "*" qlio::dataset)
 add_dependencies(test_daemons qlio-coprocessor qlio-host)  # the executables' tests run them
+qlio_add_test_binary(captures)
 qlio_add_test_binary(cli SERIAL "*RunHil*" qlio::link)
 add_dependencies(test_cli qlio qlio-link qlio-coprocessor qlio-host)  # qlio run --hil runs them
