@@ -36,6 +36,8 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
           {"send_errors", r.send_errors},
           {"timed_out", r.timed_out},
           {"max_replay_late_ms", r.max_replay_late_ms},
+          {"replay_start_steady_ns", r.replay_start_steady_ns},
+          {"clock_offset", r.clock_offset ? to_json(*r.clock_offset) : nlohmann::json()},
           {"scans", scans}};
 }
 
@@ -45,7 +47,8 @@ CoprocessorDaemon::CoprocessorDaemon(boost::asio::io_context& io, link::Transpor
       config_(std::move(config)),
       node_(config_.node,
             [this] { return std::chrono::duration<double>(SteadyClock::now() - epoch_).count(); }),
-      replay_(io, source, ReplayKind::kLidar, config_.replay) {}
+      replay_(io, source, ReplayKind::kLidar, config_.replay),
+      ping_timer_(io) {}
 
 void CoprocessorDaemon::start(DoneHandler on_done) {
   on_done_ = std::move(on_done);
@@ -70,10 +73,18 @@ void CoprocessorDaemon::stop() {
 
 void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
   const auto now = SteadyClock::now();
+  if (const std::optional<double> t_remote_s = heartbeat_time_s(bytes)) {
+    on_pong(*t_remote_s, now);
+    return;
+  }
   const std::optional<protocol::Header> h = header_of(bytes);
   link_.send_all(node_.on_message(bytes));
   feed_held();
   collect_reports();
+  if (node_.linked() && !pinging_ && config_.ping_period_s > 0.0) {
+    pinging_ = true;
+    send_ping();
+  }
   if (h && h->type == protocol::MessageType::kStateUpdate) {
     auto it = due_by_scan_.find(h->scan_id);
     if (it != due_by_scan_.end()) {
@@ -126,10 +137,32 @@ void CoprocessorDaemon::collect_reports() {
   for (auto& r : node_.take_reports()) scans_[r.scan_id].node = r;
 }
 
+void CoprocessorDaemon::send_ping() {
+  if (finished_ || replay_.done()) return;
+  ping_sent_s_ = replay_.replay_time_s(SteadyClock::now());
+  link_.send(encode_heartbeat(ping_seq_++, *ping_sent_s_));
+}
+
+void CoprocessorDaemon::on_pong(double t_remote_s, SteadyClock::time_point now) {
+  if (ping_sent_s_) {
+    clock_.add({*ping_sent_s_, t_remote_s, replay_.replay_time_s(now)});
+    ping_sent_s_.reset();
+    const std::optional<ClockOffsetEstimate> e = clock_.estimate();
+    const double wait_s = e && e->samples < kPingBurst ? 0.0 : config_.ping_period_s;
+    ping_timer_.expires_after(
+        std::chrono::duration_cast<SteadyClock::duration>(std::chrono::duration<double>(wait_s)));
+    ping_timer_.async_wait([this](const boost::system::error_code& ec) {
+      if (!ec) send_ping();
+    });
+  }
+  check_done();
+}
+
 void CoprocessorDaemon::check_done() {
   if (finished_ || !replay_.done()) return;
   const auto accounted = scans_fused_ + static_cast<std::size_t>(node_.scans_before_link());
-  if (accounted >= scans_replayed_) {
+  // An outstanding ping is waited for: the host's answer would otherwise meet a closed link.
+  if (accounted >= scans_replayed_ && !ping_sent_s_) {
     finish(false);
     return;
   }
@@ -140,6 +173,7 @@ void CoprocessorDaemon::finish(bool timed_out) {
   finished_ = true;
   timed_out_ = timed_out;
   replay_.stop();
+  ping_timer_.cancel();
   collect_reports();
   // Nothing the node would still send matters now (the last STATE_UPDATE is in, or we give up).
   link_.close();
@@ -157,6 +191,8 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.send_errors = link_.send_errors();
   r.timed_out = timed_out_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();
+  if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());
+  r.clock_offset = clock_.estimate();
   std::vector<double> latencies;
   for (const auto& [id, s] : scans_) {
     r.scans.push_back(s);

@@ -2,10 +2,11 @@
 // The co-processor's real-time driver: a coprocessor::Coprocessor on an io_context, over any
 // link::Transport, fed with the LiDAR scans of a SensorSource replayed in real time.
 //
-// Start agreement (minimal): the daemon sends the HANDSHAKE and starts its replay clock when that
-// send completed; the host starts its own replay of the same data when it receives the HANDSHAKE.
-// This assumes the delivery delay of one HANDSHAKE is small against the scan period (a few ms on
-// a UART at 921600 baud); there is no clock-offset estimation yet.
+// Start agreement: the daemon sends the HANDSHAKE and starts its replay clock when that send
+// completed; the host starts its own replay of the same data when it receives the HANDSHAKE. Once
+// the link is up the daemon measures how well that held: HEARTBEAT ping-pongs stamped with both
+// replay clocks give the clock offset between the two ends (daemons/clock_offset.hpp), which holds
+// for boards with independent clocks too.
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -15,11 +16,13 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "common/sensor_source.hpp"
 #include "coprocessor/coprocessor_node.hpp"
+#include "daemons/clock_offset.hpp"
 #include "daemons/daemon_link.hpp"
 #include "daemons/daemon_report.hpp"
 #include "daemons/sensor_replay.hpp"
@@ -32,6 +35,9 @@ struct CoprocessorDaemonConfig {
   ReplayConfig replay;
   /// After the last scan: how long to wait for outstanding STATE_UPDATEs before giving up [s].
   double drain_timeout_s = 5.0;
+  /// Clock-offset pings (HEARTBEAT ping-pong) while the data runs: the first kPingBurst back to
+  /// back once the link is up, then one every ping_period_s [s]; 0: none.
+  double ping_period_s = 0.5;
 };
 
 /// One scan as the daemon saw it.
@@ -54,6 +60,11 @@ struct CoprocessorDaemonReport {
   uint64_t send_errors = 0;
   bool timed_out = false;
   double max_replay_late_ms = 0.0;
+  /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
+  /// compares two processes on one machine only; 0: it never started).
+  int64_t replay_start_steady_ns = 0;
+  /// Host replay clock minus ours, from the pings (unset: no ping was answered).
+  std::optional<ClockOffsetEstimate> clock_offset;
   std::vector<CoprocessorDaemonScan> scans;
 };
 
@@ -83,6 +94,8 @@ class CoprocessorDaemon {
   void feed(const common::LidarScan& scan, SteadyClock::time_point due);
   void feed_held();
   void collect_reports();
+  void send_ping();
+  void on_pong(double t_remote_s, SteadyClock::time_point now);
   void check_done();
   void finish(bool timed_out);
 
@@ -101,6 +114,12 @@ class CoprocessorDaemon {
   static constexpr std::size_t kMaxHeldScans = 50;
   std::vector<HeldScan> held_;
   std::map<uint32_t, CoprocessorDaemonScan> scans_;
+  static constexpr std::size_t kPingBurst = 8;
+  boost::asio::steady_timer ping_timer_;
+  ClockOffsetEstimator clock_;
+  std::optional<double> ping_sent_s_;  ///< our replay clock when the outstanding ping left
+  uint16_t ping_seq_ = 0;
+  bool pinging_ = false;
   std::size_t scans_replayed_ = 0, scans_fused_ = 0;
   bool finished_ = false, timed_out_ = false;
 };

@@ -25,6 +25,10 @@ LatencySummary summarize_latency(std::vector<double> latencies_ms) {
   return s;
 }
 
+int64_t steady_ns(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
+}
+
 nlohmann::json to_json(const link::TransportStats& s) {
   return {{"messages_sent", s.messages_sent},
           {"messages_received", s.messages_received},

@@ -1,6 +1,8 @@
 #pragma once
 // Pieces shared by the daemons' reports.
 
+#include <chrono>
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <vector>
 
@@ -15,6 +17,10 @@ struct LatencySummary {
 
 /// Nearest-rank percentiles (p99 of fewer than 100 values is the largest).
 LatencySummary summarize_latency(std::vector<double> latencies_ms);
+
+/// A time point of the steady clock (CLOCK_MONOTONIC: one per machine, shared by its processes)
+/// in ns; 0 for a default one.
+int64_t steady_ns(std::chrono::steady_clock::time_point t);
 
 nlohmann::json to_json(const link::TransportStats& stats);
 nlohmann::json to_json(const LatencySummary& latency);

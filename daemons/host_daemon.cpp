@@ -22,6 +22,8 @@ nlohmann::json to_json(const HostDaemonReport& r) {
           {"send_errors", r.send_errors},
           {"timed_out", r.timed_out},
           {"max_replay_late_ms", r.max_replay_late_ms},
+          {"replay_start_steady_ns", r.replay_start_steady_ns},
+          {"pings_answered", r.pings_answered},
           {"update_ms_p50", r.update_ms_p50},
           {"update_ms_max", r.update_ms_max}};
 }
@@ -45,6 +47,14 @@ void HostDaemon::stop() {
 }
 
 void HostDaemon::on_message(const link::Bytes& bytes) {
+  // A clock-offset ping: answered at once with our replay clock (daemons/clock_offset.hpp).
+  if (heartbeat_time_s(bytes)) {
+    if (replay_started_) {
+      link_.send(encode_heartbeat(pong_seq_++, replay_.replay_time_s(SteadyClock::now())));
+      ++pings_answered_;
+    }
+    return;
+  }
   const std::optional<protocol::Header> h = protocol::decode_header(bytes);
   if (!replay_started_ && h && h->type == protocol::MessageType::kHandshake) start_replay();
   link_.send_all(node_.on_message(bytes));
@@ -84,6 +94,8 @@ HostDaemonReport HostDaemon::report() const {
   r.send_errors = link_.send_errors();
   r.timed_out = timed_out_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();
+  if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());
+  r.pings_answered = pings_answered_;
   std::vector<double> update_ms;
   for (const auto& s : reports_) {
     r.trajectory.push_back(s.pose);

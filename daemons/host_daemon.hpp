@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "common/sensor_source.hpp"
+#include "daemons/clock_offset.hpp"
 #include "daemons/daemon_link.hpp"
 #include "daemons/daemon_report.hpp"
 #include "daemons/sensor_replay.hpp"
@@ -40,6 +41,10 @@ struct HostDaemonReport {
   uint64_t send_errors = 0;
   bool timed_out = false;  ///< ended by the drain timeout, not by the peer closing the link
   double max_replay_late_ms = 0.0;
+  /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
+  /// compares two processes on one machine only; 0: it never started).
+  int64_t replay_start_steady_ns = 0;
+  uint64_t pings_answered = 0;  ///< clock-offset pings of the co-processor answered
   double update_ms_p50 = 0.0, update_ms_max = 0.0;
   common::Trajectory trajectory;  ///< posterior body poses at each scan's t_k, in order
 };
@@ -77,6 +82,8 @@ class HostDaemon {
   DoneHandler on_done_;
   std::vector<host::HostScanReport> reports_;
   bool replay_started_ = false;
+  uint16_t pong_seq_ = 0;
+  uint64_t pings_answered_ = 0;
   bool finished_ = false, timed_out_ = false;
 };
 

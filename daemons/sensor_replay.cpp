@@ -12,10 +12,16 @@ SensorReplay::SensorReplay(boost::asio::io_context& io, common::SensorSource& so
 void SensorReplay::start(SteadyClock::time_point start, EventHandler on_event,
                          DoneHandler on_done) {
   start_ = start;
+  started_ = true;
   on_event_ = std::move(on_event);
   on_done_ = std::move(on_done);
   read_batch();
   schedule_next();
+}
+
+double SensorReplay::replay_time_s(SteadyClock::time_point now) const {
+  if (!started_) return 0.0;
+  return std::chrono::duration<double>(now - start_).count() * config_.speed;
 }
 
 void SensorReplay::stop() {

@@ -44,6 +44,11 @@ class SensorReplay {
   void stop();
 
   bool done() const { return done_; }
+  bool started() const { return started_; }
+  SteadyClock::time_point start_time() const { return start_; }
+  /// The replay clock: data seconds since the common time origin at `now`, (now - start) x
+  /// speed; two replays of the same data that started together read the same (0 before start).
+  double replay_time_s(SteadyClock::time_point now) const;
   std::size_t events_replayed() const { return replayed_; }
   /// Largest lateness of a hand-over behind its due time [s].
   double max_late_s() const { return max_late_s_; }
@@ -65,7 +70,8 @@ class SensorReplay {
   SteadyClock::time_point start_{};
   EventHandler on_event_;
   DoneHandler on_done_;
-  bool exhausted_ = false, waiting_ = false, reading_ = false, stopped_ = false, done_ = false;
+  bool started_ = false, exhausted_ = false, waiting_ = false, reading_ = false, stopped_ = false,
+       done_ = false;
   std::size_t replayed_ = 0;
   double max_late_s_ = 0.0;
 };

@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "common/error.hpp"
+#include "daemons/clock_offset.hpp"
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/daemon_main.hpp"
 #include "daemons/host_daemon.hpp"
@@ -34,6 +35,7 @@
 #include "link/uart_transport.hpp"
 #include "pipeline/linked_run.hpp"
 #include "pipeline/lio_profile.hpp"
+#include "protocol/codec.hpp"
 
 namespace qlio::daemons {
 namespace {
@@ -166,8 +168,26 @@ void expect_consistent_stats(const link::TransportStats& a, const link::Transpor
   EXPECT_EQ(a.messages_failed + b.messages_failed, 0u);
 }
 
+/// The clock offset the pings measured against the truth: both daemons ran on this machine's
+/// steady clock, so host replay clock - ours = our replay start - the host's.
+void expect_clock_offset_within_its_bound(const nlohmann::json& offset, int64_t cop_start_ns,
+                                          int64_t host_start_ns, uint64_t pings_answered) {
+  ASSERT_TRUE(offset.is_object()) << offset;
+  const double true_offset_ms = 1e-6 * static_cast<double>(cop_start_ns - host_start_ns);
+  std::cout << "clock offset " << offset["offset_ms"] << " ms +- " << offset["uncertainty_ms"]
+            << " ms (" << offset["samples"] << " pings), true " << true_offset_ms << " ms\n";
+  EXPECT_GE(offset["samples"].get<uint64_t>(), 8u);
+  EXPECT_EQ(offset["samples"].get<uint64_t>(), pings_answered);
+  EXPECT_NEAR(offset["offset_ms"].get<double>(), true_offset_ms,
+              offset["uncertainty_ms"].get<double>() + 1e-6);
+  EXPECT_LT(offset["uncertainty_ms"].get<double>(), 5.0);
+}
+
 void expect_like_oracle(const DaemonResult& r, const char* label) {
   const CoprocessorDaemonReport& cop = r.coprocessor;
+  ASSERT_TRUE(cop.clock_offset.has_value());
+  expect_clock_offset_within_its_bound(to_json(*cop.clock_offset), cop.replay_start_steady_ns,
+                                       r.host.replay_start_steady_ns, r.host.pings_answered);
   EXPECT_FALSE(cop.timed_out);
   EXPECT_FALSE(r.host.timed_out);
   EXPECT_EQ(cop.scans_replayed, livox_bag().scans);
@@ -212,6 +232,38 @@ TEST(Daemons, PtyUartRunMatchesTheVirtualTimeRunWithinLatency) {
   EXPECT_LT(r.coprocessor.latency.p99_ms, 100.0);
   EXPECT_GT(r.coprocessor.latency.p50_ms, 0.0);
   EXPECT_GT(r.coprocessor.transport.wire_bytes_sent, r.coprocessor.transport.payload_bytes_sent);
+}
+
+TEST(ClockOffset, ShortestRoundTripBoundsTheTrueOffset) {
+  // Remote clock = local + 0.25 s. Exchanges with asymmetric delays (out d1, back d2): the
+  // estimate of each is off by (d2 - d1) / 2, so the shortest round trip's wins.
+  constexpr double kOffsetS = 0.25;
+  ClockOffsetEstimator estimator;
+  EXPECT_FALSE(estimator.estimate().has_value());
+  const double delays_s[][2] = {{0.010, 0.002}, {0.001, 0.003}, {0.004, 0.004}};
+  double t_s = 1.0;
+  for (const auto& d : delays_s) {
+    EXPECT_TRUE(estimator.add({t_s, t_s + d[0] + kOffsetS, t_s + d[0] + d[1]}));
+    t_s += 1.0;
+  }
+  EXPECT_FALSE(estimator.add({5.0, 5.0, 4.0}));  // answered before it was asked: ignored
+  const ClockOffsetEstimate e = *estimator.estimate();
+  EXPECT_EQ(e.samples, 3u);
+  EXPECT_NEAR(e.rtt_s, 0.004, 1e-12);
+  EXPECT_NEAR(e.offset_s, kOffsetS + (0.001 - 0.003) / 2, 1e-12);
+  EXPECT_NEAR(e.uncertainty_s, 0.002, 1e-12);
+  EXPECT_LE(std::abs(e.offset_s - kOffsetS), e.uncertainty_s);
+}
+
+TEST(ClockOffset, HeartbeatCarriesItsStamp) {
+  const std::vector<uint8_t> bytes = encode_heartbeat(7, 12.345678901);
+  ASSERT_TRUE(heartbeat_time_s(bytes).has_value());
+  EXPECT_NEAR(*heartbeat_time_s(bytes), 12.345678901, 1e-9);
+  std::vector<uint8_t> truncated(bytes.begin(), bytes.end() - 1);
+  EXPECT_FALSE(heartbeat_time_s(truncated).has_value());
+  const std::vector<uint8_t> other = protocol::encode(
+      protocol::make_message(protocol::PoseRequest{common::Stamp::from_sec(1.0)}, 1, 1), {});
+  EXPECT_FALSE(heartbeat_time_s(other).has_value());
 }
 
 TEST(Daemons, LatencySummaryUsesNearestRank) {
@@ -347,6 +399,8 @@ TEST(DaemonExecutables, TwoProcessesOverAPtyLineMatchTheVirtualTimeRun) {
   EXPECT_EQ(cs["wire_bytes_sent"], hs["wire_bytes_received"]);
   EXPECT_EQ(cs["wire_bytes_received"], hs["wire_bytes_sent"]);
   EXPECT_LT(c["latency"]["p99_ms"].get<double>(), 100.0);
+  expect_clock_offset_within_its_bound(c["clock_offset"], c["replay_start_steady_ns"],
+                                       h["replay_start_steady_ns"], h["pings_answered"]);
 
   const common::Trajectory estimate = dataset::read_trajectory(out / "host" / "trajectory.tum");
   const double ate_oracle_m = ate_rmse_m(run_virtual_time(run_config()));
