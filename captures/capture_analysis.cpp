@@ -337,27 +337,33 @@ class Analyzer {
 
   // ---- UART: one COBS frame per packet ----
 
+  /// Packet i's pseudo-header and data when it is of this link; counted as a problem otherwise.
+  std::optional<link::LinkCapturePacket> link_packet(std::size_t i, uint16_t link_type,
+                                                     link::CaptureLinkKind kind) {
+    const link::PcapngRecord& record = input_.packets[i];
+    if (record.link_type != link_type) {
+      ++result_.problems.packets_other_link;
+      return std::nullopt;
+    }
+    try {
+      link::LinkCapturePacket packet = link::decode_link_packet(record.bytes);
+      if (packet.kind == kind) return packet;
+      ++result_.problems.packets_other_link;
+    } catch (const link::CaptureError& e) {
+      ++result_.problems.packets_malformed;
+      note(fmt::format("packet {}: {}", i, e.what()));
+    }
+    return std::nullopt;
+  }
+
   void run_uart() {
     CaptureTotals& totals = result_.totals;
     const sim_link::UartConfig& uart = config_.link.uart;
     for (std::size_t i = 0; i < input_.packets.size(); ++i) {
       const link::PcapngRecord& record = input_.packets[i];
-      if (record.link_type != link::kLinkTypeUart) {
-        ++result_.problems.packets_other_link;
-        continue;
-      }
-      link::LinkCapturePacket packet;
-      try {
-        packet = link::decode_link_packet(record.bytes);
-      } catch (const link::CaptureError& e) {
-        ++result_.problems.packets_malformed;
-        note(fmt::format("packet {}: {}", i, e.what()));
-        continue;
-      }
-      if (packet.kind != link::CaptureLinkKind::kUart) {
-        ++result_.problems.packets_other_link;
-        continue;
-      }
+      const auto decoded = link_packet(i, link::kLinkTypeUart, link::CaptureLinkKind::kUart);
+      if (!decoded) continue;
+      const link::LinkCapturePacket& packet = *decoded;
       const uint64_t bits = packet.wire.size() * uart.bits_per_byte;
       const std::size_t index =
           add_frame(record.t_ns, static_cast<double>(bits) / config_.link.bitrate_bps, bits,
@@ -409,22 +415,9 @@ class Analyzer {
     std::optional<std::size_t> transfer_bytes;
     for (std::size_t i = 0; i < input_.packets.size(); ++i) {
       const link::PcapngRecord& record = input_.packets[i];
-      if (record.link_type != link::kLinkTypeSpi) {
-        ++result_.problems.packets_other_link;
-        continue;
-      }
-      link::LinkCapturePacket packet;
-      try {
-        packet = link::decode_link_packet(record.bytes);
-      } catch (const link::CaptureError& e) {
-        ++result_.problems.packets_malformed;
-        note(fmt::format("packet {}: {}", i, e.what()));
-        continue;
-      }
-      if (packet.kind != link::CaptureLinkKind::kSpi) {
-        ++result_.problems.packets_other_link;
-        continue;
-      }
+      const auto decoded = link_packet(i, link::kLinkTypeSpi, link::CaptureLinkKind::kSpi);
+      if (!decoded) continue;
+      const link::LinkCapturePacket& packet = *decoded;
       const std::size_t n = packet.wire.size();
       if (!transfer_bytes) {
         transfer_bytes = n;

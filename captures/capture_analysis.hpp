@@ -210,6 +210,8 @@ struct CaptureTotals {
   uint64_t payload_bytes_coprocessor_to_host = 0, payload_bytes_host_to_coprocessor = 0;
 };
 
+/// Times in the analysis (t_start_s, t_end_s, t_first_s, bins) are seconds after t0_s, the start
+/// of the capture's first frame.
 struct CaptureAnalysis {
   std::string link;  ///< sim_link::to_string(config.link)
   sim_link::LinkKind kind = sim_link::LinkKind::kCan;

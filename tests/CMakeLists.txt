@@ -33,6 +33,6 @@ qlio_add_test_binary(host qlio::dataset)
 qlio_add_test_binary(pipeline qlio::dataset)
 qlio_add_test_binary(daemons SERIAL "*" qlio::dataset)
 add_dependencies(test_daemons qlio-coprocessor qlio-host)  # the executables' tests run them
-qlio_add_test_binary(captures)
-qlio_add_test_binary(cli SERIAL "*RunHil*" qlio::link)
+qlio_add_test_binary(captures qlio::daemons)  # the daemons' ISO-TP configuration sends the test traffic
+qlio_add_test_binary(cli SERIAL "*RunHil*" qlio::link qlio::daemons)  # daemons: capture test traffic
 add_dependencies(test_cli qlio qlio-link qlio-coprocessor qlio-host)  # qlio run --hil runs them

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "captures/capture_analysis.hpp"
+#include "daemons/daemon_main.hpp"
 #include "link/can_frame.hpp"
 #include "link/isotp.hpp"
 #include "link/spi_framing.hpp"
@@ -109,17 +110,6 @@ struct TimedFrame {
   std::size_t message = 0;  ///< index into the conversation
 };
 
-inline link::IsoTpConfig isotp_end(bool coprocessor, bool fd) {
-  link::IsoTpConfig c;
-  c.tx_id = coprocessor ? 0x7E0 : 0x7E8;
-  c.rx_id = coprocessor ? 0x7E8 : 0x7E0;
-  c.fd = fd;
-  c.tx_dl = fd ? 64 : 8;
-  c.brs = fd;
-  c.padding = 0xCC;
-  return c;
-}
-
 /// Frame duration on the bus (the timing model the analyzer documents).
 inline int64_t frame_ns(const link::CanFrame& f, const sim_link::LinkConfig& link) {
   double s = 0;
@@ -139,7 +129,9 @@ inline int64_t frame_ns(const link::CanFrame& f, const sim_link::LinkConfig& lin
 inline std::vector<TimedFrame> can_frames(const std::vector<SentMessage>& messages, bool fd,
                                           const sim_link::LinkConfig& link, int64_t t0_ns,
                                           int64_t gap_ns) {
-  link::IsoTpEngine cop(isotp_end(true, fd)), host(isotp_end(false, fd));
+  // The daemons' own ISO-TP configuration (ids 0x7E0 / 0x7E8, padding, FD with BRS).
+  link::IsoTpEngine cop(daemons::isotp_config(daemons::NodeRole::kCoprocessor, fd)),
+      host(daemons::isotp_config(daemons::NodeRole::kHost, fd));
   std::vector<TimedFrame> out;
   int64_t t = t0_ns;
   for (std::size_t i = 0; i < messages.size(); ++i) {
