@@ -40,6 +40,16 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   } catch (const std::invalid_argument& e) {
     throw common::InputError(fmt::format("--link: {}", e.what()));
   }
+  try {
+    c.link.impairments = sim_link::parse_impairment_spec(o.impair);
+    c.link.can_background = sim_link::parse_can_background_spec(o.background);
+    sim_link::validate(c.link);
+    if (c.link.kind == sim_link::LinkKind::kCan || c.link.kind == sim_link::LinkKind::kCanFd) {
+      sim_link::validate(sim_link::can_bus_config(c.link));
+    }
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("--impair/--background: {}", e.what()));
+  }
   c.measured_compute = !o.zero_compute;
   return c;
 }
@@ -145,11 +155,25 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"message_bytes", run.totals().message_bytes},
         {"wire_bits", run.totals().wire_bits},
         {"frames", run.totals().frames},
+        {"messages_lost", run.totals().messages_lost},
+        {"error_frames", run.totals().error_frames},
         {"virtual_s", run.virtual_time_s()}}},
       {"wall_s", result.wall_s},
       {"peak_rss_kib", peak_rss_kib()},
       {"out_dir", out.string()},
   };
+  if (const sim_link::CanBusStats* bus = run.link().can_bus_stats()) {
+    const double span_s = run.virtual_time_s();
+    j["impairments"] = sim_link::to_string(run.config().link.impairments);
+    j["background"] = sim_link::to_string(run.config().link.can_background);
+    j["can_bus"] = {{"frames", bus->frames},
+                    {"background_frames", bus->background_frames},
+                    {"error_frames", bus->error_frames},
+                    {"retransmissions", bus->retransmissions},
+                    {"frames_lost", bus->frames_lost},
+                    {"busy_s", bus->busy_s},
+                    {"bus_load", span_s > 0 ? bus->busy_s / span_s : 0.0}};
+  }
   const double encode_decode = mean(column(measured, &pipeline::LinkedScan::encode_ms)) +
                                mean(column(measured, &pipeline::LinkedScan::decode_ms));
   j["encode_decode_ms_mean"] = encode_decode;
@@ -173,6 +197,16 @@ void print_linked(const nlohmann::json& j) {
       j["measurements_per_scan_mean"].get<double>(), j["groups_per_scan_mean"].get<double>(),
       j["bytes_per_scan_mean"].get<double>(), j["bytes_per_scan_max"].get<double>(),
       j["wire_bits_per_scan_mean"].get<double>());
+  if (j.contains("can_bus")) {
+    const auto& bus = j["can_bus"];
+    std::cout << fmt::format(
+        "  can bus        load {:.1f} %, {} background frames, {} error frames, {} frames lost "
+        "({} messages lost; impairments {}, background {})\n",
+        100.0 * bus["bus_load"].get<double>(), bus["background_frames"].get<uint64_t>(),
+        bus["error_frames"].get<uint64_t>(), bus["frames_lost"].get<uint64_t>(),
+        j["link_totals"]["messages_lost"].get<uint64_t>(), j["impairments"].get<std::string>(),
+        j["background"].get<std::string>());
+  }
   std::cout << fmt::format(
       "  bits/meas.     {:.2f} (every bit of the message; the paper's accounting: {:.2f})\n",
       j["bits_per_measurement"].get<double>(), j["paper_bits_per_measurement"].get<double>());

@@ -36,6 +36,8 @@ struct RunOptions {
   bool quiet = false;
   // Linked runs (every mode but central without --link).
   std::string link;  ///< empty: central runs in-process, the other modes over spi:10M
+  std::string impair = "none";      ///< CAN links: sim_link::parse_impairment_spec
+  std::string background = "none";  ///< CAN links: sim_link::parse_can_background_spec
   int l_p = 12, l_n = 3, l_z = 2;
   double r_thr_m = 0.0;  ///< 0: the profile's
   std::string rq_mode = "normal";

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <boost/asio/steady_timer.hpp>
 #include <chrono>
+#include <deque>
 #include <optional>
 #include <utility>
 
@@ -19,7 +20,11 @@ using Clock = std::chrono::steady_clock;
 class RealTimeCanBus::Impl : public std::enable_shared_from_this<Impl> {
  public:
   Impl(boost::asio::io_context& io, const sim_link::CanBusConfig& config, DeliveryHandler handler)
-      : model_(config), timer_(io), epoch_(Clock::now()), handler_(std::move(handler)) {}
+      : model_(config),
+        timer_(io),
+        delivery_timer_(io),
+        epoch_(Clock::now()),
+        handler_(std::move(handler)) {}
 
   double now_s() const { return std::chrono::duration<double>(Clock::now() - epoch_).count(); }
   uint64_t to_ns(double t_s) const {
@@ -38,13 +43,19 @@ class RealTimeCanBus::Impl : public std::enable_shared_from_this<Impl> {
     pump(t_s);
   }
 
+  void start() { schedule(); }
+
   void close() {
     closed_ = true;  // the handler stays: close() may run inside it
     timer_.cancel();
+    delivery_timer_.cancel();
   }
 
   sim_link::CanBusModel model_;
   boost::asio::steady_timer timer_;
+  /// Frames the impairments' delay holds back after their end (t_deliver_s), in bus order.
+  std::deque<std::pair<double, RealTimeCanDelivery>> delayed_;
+  boost::asio::steady_timer delivery_timer_;
   Clock::time_point epoch_;
   DeliveryHandler handler_;
   bool closed_ = false;
@@ -55,12 +66,36 @@ class RealTimeCanBus::Impl : public std::enable_shared_from_this<Impl> {
 
   /// Runs the model up to t_s, delivers what ended, re-arms the timer for the next event.
   void pump(double t_s) {
+    const bool was_delaying = !delayed_.empty();
     for (const sim_link::CanTransmission& tx : model_.advance_to(t_s)) {
       if (closed_) return;
-      handler_({tx.node, from_bus_frame(tx.frame), tx.t_start_s, tx.t_end_s, to_ns(tx.t_end_s),
-                tx.lost});
+      RealTimeCanDelivery d{tx.node,    from_bus_frame(tx.frame), tx.t_start_s,
+                            tx.t_end_s, to_ns(tx.t_end_s),        tx.lost};
+      if (delayed_.empty() && tx.t_deliver_s <= tx.t_end_s) {
+        handler_(d);
+      } else {  // a delay impairment: handed over at t_deliver_s (in order)
+        delayed_.emplace_back(tx.t_deliver_s, d);
+      }
     }
+    if (!was_delaying && !delayed_.empty()) schedule_delivery();
     schedule();
+  }
+
+  void schedule_delivery() {
+    if (closed_ || delayed_.empty()) return;
+    delivery_timer_.expires_at(epoch_ + std::chrono::ceil<Clock::duration>(
+                                            std::chrono::duration<double>(delayed_.front().first)));
+    delivery_timer_.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+      if (ec || self->closed_) return;
+      const double now_s = self->now_s();
+      while (!self->delayed_.empty() && self->delayed_.front().first <= now_s) {
+        const RealTimeCanDelivery d = self->delayed_.front().second;
+        self->delayed_.pop_front();
+        self->handler_(d);
+        if (self->closed_) return;
+      }
+      self->schedule_delivery();
+    });
   }
 
   void schedule() {
@@ -78,7 +113,9 @@ class RealTimeCanBus::Impl : public std::enable_shared_from_this<Impl> {
 
 RealTimeCanBus::RealTimeCanBus(boost::asio::io_context& io, const sim_link::CanBusConfig& config,
                                DeliveryHandler on_delivery)
-    : impl_(std::make_shared<Impl>(io, config, std::move(on_delivery))) {}
+    : impl_(std::make_shared<Impl>(io, config, std::move(on_delivery))) {
+  impl_->start();  // background traffic runs from the start, without any node
+}
 
 RealTimeCanBus::~RealTimeCanBus() { close(); }
 

@@ -36,7 +36,8 @@ class RealTimeCanBus {
   using DeliveryHandler = std::function<void(const RealTimeCanDelivery&)>;
 
   /// Throws std::invalid_argument for an invalid bus config. The handler runs on the io_context
-  /// for every completed transmission, in bus order, until close().
+  /// for every completed transmission, in bus order, until close(): at its end, or with the
+  /// config's delay/jitter impairment at the model's t_deliver_s (its times stay the wire's).
   RealTimeCanBus(boost::asio::io_context& io, const sim_link::CanBusConfig& config,
                  DeliveryHandler on_delivery);
   ~RealTimeCanBus();  ///< close()

@@ -131,6 +131,11 @@ void LinkedRun::send(Side from, double t_ready_s, std::vector<coprocessor::Bytes
     totals_.message_bytes += bytes.size();
     totals_.wire_bits += d.wire_bits;
     totals_.frames += d.frames;
+    totals_.error_frames += d.error_frames;
+    if (d.lost) {  // the receiver dropped it (CAN loss): it never arrives
+      ++totals_.messages_lost;
+      continue;
+    }
     const protocol::Header h = header_of(bytes);
     if (from == Side::kCoprocessor && carries_scan(h.type)) {
       LinkedScan& scan = scans_[h.scan_id];

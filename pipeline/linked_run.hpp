@@ -77,6 +77,8 @@ struct LinkedScan {
 struct LinkTotals {
   uint64_t messages = 0, message_bytes = 0, wire_bits = 0, frames = 0;
   double busy_s = 0;
+  uint64_t messages_lost = 0;  ///< CAN impairments: sent, never delivered (sim_link::Delivery)
+  uint64_t error_frames = 0;   ///< CAN impairments: error frames (each one a retransmission)
 };
 
 /// Runs co-processor and host in one process over a virtual link in virtual time: every message
@@ -96,6 +98,8 @@ class LinkedRun {
   std::vector<LinkedScan> take_scans();
 
   const LinkTotals& totals() const { return totals_; }
+  /// The link (CAN: its bus model's counters, background traffic included).
+  const sim_link::VirtualLink& link() const { return link_; }
   double virtual_time_s() const { return now_s_; }
   int64_t scans_dropped() const;  ///< before the link was up / before the IMU initialization
   int64_t rejected_messages() const;

@@ -1,6 +1,7 @@
 // qlio-link: the link emulator daemon. It stands between the co-processor and the host and
 // enforces what the real link would (docs/links.md):
-//   qlio-link --link can:500k|can:1M|canfd:1M/5M --socket PATH [--capture F.pcap] [--candump F.log]
+//   qlio-link --link can:500k|can:1M|canfd:1M/5M --socket PATH [--impair SPEC] [--background
+//       ID:PERIOD_MS:LEN,...] [--capture F.pcap] [--candump F.log]
 //       a userspace CAN bus: every client of PATH is a node (qlio-coprocessor / qlio-host with
 //       --link canbus:PATH[@fd]); arbitration by id and the frame-time model, in real time.
 //   qlio-link --link uart:921600 --dev-coprocessor PATH --dev-host PATH [--impair SPEC]
@@ -41,6 +42,7 @@ struct Options {
   std::string bridge;  ///< "IFACE0,IFACE1": SocketCAN bridge instead of the userspace bus
   std::string dev_coprocessor, dev_host;
   std::string impair = "none";
+  std::string background = "none";  ///< CAN: periodic frames ID:PERIOD_MS:LEN[,...]
   std::string stuffing = "worst";
   std::string capture, candump, report, ready_file;
 };
@@ -109,17 +111,36 @@ std::shared_ptr<qlio::link::SocketCanChannel> open_bridge_side(boost::asio::io_c
   }
 }
 
+/// The CAN bus model of the options: rates, stuffing, --impair, --background.
+qlio::sim_link::CanBusConfig can_bus_options(const Options& o,
+                                             const qlio::sim_link::LinkConfig& link) {
+  qlio::sim_link::CanBusConfig bus = qlio::sim_link::can_bus_config(link);
+  if (o.stuffing == "exact") bus.stuffing = qlio::sim_link::CanBusStuffing::kExact;
+  bus.impairments = qlio::sim_link::parse_impairment_spec(o.impair);
+  bus.background = qlio::sim_link::parse_can_background_spec(o.background);
+  qlio::sim_link::validate(bus);
+  return bus;
+}
+
+/// The impairment and background counters of a CAN report (JSON members, leading comma).
+std::string can_impairment_json(const qlio::sim_link::CanBusConfig& bus,
+                                const qlio::sim_link::CanBusStats& s, double span_s) {
+  return fmt::format(
+      ", \"impairments\": \"{}\", \"background\": \"{}\", \"error_frames\": {}, "
+      "\"retransmissions\": {}, \"error_bits\": {}, \"frames_lost\": {}, "
+      "\"background_frames\": {}, \"background_load\": {:.6f}",
+      qlio::sim_link::to_string(bus.impairments), qlio::sim_link::to_string(bus.background),
+      s.error_frames, s.retransmissions, s.error_bits, s.frames_lost, s.background_frames,
+      span_s > 0 ? s.background_busy_s / span_s : 0.0);
+}
+
 int run_bridge(const Options& o, const qlio::sim_link::LinkConfig& link) {
   const std::size_t comma = o.bridge.find(',');
   if (comma == std::string::npos || comma == 0 || comma + 1 == o.bridge.size() ||
       o.bridge.find(',', comma + 1) != std::string::npos) {
     throw CLI::ValidationError("--bridge", "expected IFACE0,IFACE1 (e.g. vcan0,vcan1)");
   }
-  if (o.impair != "none") {
-    throw CLI::ValidationError("--impair", "not modelled on the SocketCAN bridge yet");
-  }
-  qlio::sim_link::CanBusConfig bus = qlio::sim_link::can_bus_config(link);
-  if (o.stuffing == "exact") bus.stuffing = qlio::sim_link::CanBusStuffing::kExact;
+  const qlio::sim_link::CanBusConfig bus = can_bus_options(o, link);
   boost::asio::io_context io;
   const std::array<std::string, 2> names = {o.bridge.substr(0, comma), o.bridge.substr(comma + 1)};
   qlio::link::CanBridge bridge(
@@ -134,12 +155,13 @@ int run_bridge(const Options& o, const qlio::sim_link::LinkConfig& link) {
              fmt::format("{{\"link\": \"{}\", \"bridge\": [\"{}\", \"{}\"], \"frames\": {}, "
                          "\"bits\": {}, \"busy_s\": {:.6f}, \"span_s\": {:.6f}, "
                          "\"utilization\": {:.6f}, \"frames_forwarded\": [{}, {}], "
-                         "\"frames_rejected\": [{}, {}], \"write_errors\": [{}, {}]}}\n",
+                         "\"frames_rejected\": [{}, {}], \"write_errors\": [{}, {}]{}}}\n",
                          qlio::sim_link::to_string(link), names[0], names[1], stats.bus.frames,
                          stats.bus.bits, stats.bus.busy_s, span_s,
                          span_s > 0 ? stats.bus.busy_s / span_s : 0.0, stats.frames_forwarded[0],
                          stats.frames_forwarded[1], stats.frames_rejected[0],
-                         stats.frames_rejected[1], stats.write_errors[0], stats.write_errors[1]));
+                         stats.frames_rejected[1], stats.write_errors[0], stats.write_errors[1],
+                         can_impairment_json(bus, stats.bus, span_s)));
   return 0;
 }
 
@@ -147,13 +169,9 @@ int run_can(const Options& o, const qlio::sim_link::LinkConfig& link) {
   if (!o.bridge.empty()) return run_bridge(o, link);
   if (o.socket_path.empty())
     throw CLI::ValidationError("--socket", "required for a CAN link (or --bridge)");
-  if (o.impair != "none") {
-    throw CLI::ValidationError("--impair", "CAN impairments are not modelled yet (UART only)");
-  }
   qlio::link::CanBusServerConfig config;
   config.socket_path = o.socket_path;
-  config.bus = qlio::sim_link::can_bus_config(link);
-  if (o.stuffing == "exact") config.bus.stuffing = qlio::sim_link::CanBusStuffing::kExact;
+  config.bus = can_bus_options(o, link);
   boost::asio::io_context io;
   qlio::link::CanBusServer server(io, config);
   CanCaptures captures(o);
@@ -165,10 +183,11 @@ int run_can(const Options& o, const qlio::sim_link::LinkConfig& link) {
   write_text(o.report,
              fmt::format("{{\"link\": \"{}\", \"frames\": {}, \"bits\": {}, \"busy_s\": {:.6f}, "
                          "\"span_s\": {:.6f}, \"utilization\": {:.6f}, \"clients\": {}, "
-                         "\"deliveries_dropped\": {}}}\n",
+                         "\"deliveries_dropped\": {}{}}}\n",
                          qlio::sim_link::to_string(link), stats.bus.frames, stats.bus.bits,
                          stats.bus.busy_s, span_s, span_s > 0 ? stats.bus.busy_s / span_s : 0.0,
-                         stats.clients_accepted, stats.deliveries_dropped));
+                         stats.clients_accepted, stats.deliveries_dropped,
+                         can_impairment_json(config.bus, stats.bus, span_s)));
   return 0;
 }
 
@@ -242,7 +261,12 @@ int main(int argc, char** argv) {
   app.add_option("--dev-coprocessor", o.dev_coprocessor, "UART: the co-processor's device link");
   app.add_option("--dev-host", o.dev_host, "UART: the host's device link");
   app.add_option("--impair", o.impair,
-                 "UART: delay=T,jitter=T[:uniform|normal|pareto],loss=P|ge:P:R,ber=B,seed=N")
+                 "UART and CAN: delay=T,jitter=T[:uniform|normal|pareto],loss=P|ge:P:R,ber=B,"
+                 "seed=N (CAN: a bit error -> error frame + retransmission; docs/links.md)")
+      ->capture_default_str();
+  app.add_option("--background", o.background,
+                 "CAN: background traffic ID:PERIOD_MS:LEN[,...] (e.g. 0x100:10:8), competing in "
+                 "the arbitration")
       ->capture_default_str();
   app.add_option("--capture", o.capture, "CAN: pcap (LINKTYPE_CAN_SOCKETCAN); UART: pcapng");
   app.add_option("--candump", o.candump, "CAN: candump -L log as well");
