@@ -231,6 +231,12 @@ double spi_transfer_duration_s(const SpiConfig& spi, double sck_hz) {
   return spi.cs_setup_s + 8.0 * static_cast<double>(spi.transfer_bytes) / sck_hz + spi.cs_hold_s;
 }
 
+double isotp_gap_s(const LinkConfig& config, IsoTpFrameType previous, IsoTpFrameType next) {
+  const bool cf_to_cf =
+      previous == IsoTpFrameType::kConsecutive && next == IsoTpFrameType::kConsecutive;
+  return cf_to_cf ? std::max(config.frame_gap_s, config.isotp.stmin_s) : config.frame_gap_s;
+}
+
 MessageTiming message_timing(const LinkConfig& config, std::size_t message_bytes) {
   validate(config);
   MessageTiming timing;
@@ -262,11 +268,7 @@ MessageTiming message_timing(const LinkConfig& config, std::size_t message_bytes
           bits = can_frame_bits(frame.frame_bytes, config.extended_id, config.stuffing);
           duration_s = static_cast<double>(bits) / config.bitrate_bps;
         }
-        if (previous != nullptr) {
-          const bool cf_to_cf = previous->type == IsoTpFrameType::kConsecutive &&
-                                frame.type == IsoTpFrameType::kConsecutive;
-          t += cf_to_cf ? std::max(config.frame_gap_s, config.isotp.stmin_s) : config.frame_gap_s;
-        }
+        if (previous != nullptr) t += isotp_gap_s(config, previous->type, frame.type);
         t += duration_s;
         previous = &frame;
         (fc ? timing.fc_frames : timing.frames) += 1;

@@ -92,6 +92,10 @@ struct IsoTpPlan {
 IsoTpPlan plan_isotp(std::size_t message_bytes, std::size_t tx_dl, bool padding,
                      std::uint8_t block_size = 0);
 
+/// The gap between two frames of a message: frame_gap_s, and at least isotp.stmin_s between two
+/// CFs (message_timing and VirtualLink's bus-model path).
+double isotp_gap_s(const LinkConfig& config, IsoTpFrameType previous, IsoTpFrameType next);
+
 // ---- UART -------------------------------------------------------------------------------------
 
 /// COBS worst-case overhead for n bytes: max(1, ceil(n / 254)).

@@ -59,13 +59,10 @@ void VirtualLink::send_can(End from, std::size_t message_bytes, double t_start_s
     if (fc && !config_.isotp.fc_on_bus) continue;
     if (fc && delivery.lost) break;  // the receiver dropped the message: no FC, the sender waits
     if (previous != nullptr) {
-      const bool cf_to_cf = previous->type == IsoTpFrameType::kConsecutive &&
-                            frame.type == IsoTpFrameType::kConsecutive;
       const bool same_sender = (previous->type == IsoTpFrameType::kFlowControl) == fc;
       // Its sender knows its own previous frame at the end, the other end's at the delivery.
-      t_submit_s =
-          (same_sender ? last.t_end_s : last.t_deliver_s) +
-          (cf_to_cf ? std::max(config_.frame_gap_s, config_.isotp.stmin_s) : config_.frame_gap_s);
+      t_submit_s = (same_sender ? last.t_end_s : last.t_deliver_s) +
+                   isotp_gap_s(config_, previous->type, frame.type);
     }
     CanBusFrame can;
     can.id = fc ? rx_id : tx_id;
