@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "link/capture.hpp"
+#include "tests/cli/capture_check.hpp"
 #include "tests/cli/cli_test_util.hpp"
 
 namespace qlio::test {
@@ -75,6 +76,8 @@ TEST_P(RunHil, MatchesTheVirtualTimeRunAndCapturesTheLink) {
     const auto packets = link::read_pcapng(capture.string());
     EXPECT_GT(packets.size(), 2 * report["scans_fused"].get<std::size_t>());
   }
+  // qlio capture analyze counts what each sender counted, to the bit.
+  expect_capture_matches_senders(report);
 }
 
 INSTANTIATE_TEST_SUITE_P(Links, RunHil,
