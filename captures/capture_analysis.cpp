@@ -99,6 +99,8 @@ class Analyzer {
 
   CaptureAnalysis run() {
     base_ns_ = find_base_ns();
+    result_.problems.packets_malformed += input_.read_problems.size();
+    for (const std::string& problem : input_.read_problems) note(problem);
     switch (config_.link.kind) {
       case sim_link::LinkKind::kCan:
       case sim_link::LinkKind::kCanFd:

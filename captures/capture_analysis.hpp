@@ -40,6 +40,9 @@ CaptureFormat detect_capture_format(std::span<const uint8_t> head);
 /// are skipped. Throws link::CaptureError naming the line number and the problem (no timestamp,
 /// odd hex digits, a length invalid for the frame kind, RTR `R` frames, ...).
 std::vector<link::CanCaptureRecord> parse_candump(std::string_view text);
+/// The same, tolerant: a bad line is skipped and described in `problems` ("candump line 7: ...").
+std::vector<link::CanCaptureRecord> parse_candump(std::string_view text,
+                                                  std::vector<std::string>& problems);
 
 /// The parsed records of one capture file. CAN captures fill `can`; UART/SPI pcapng fill
 /// `packets` (each record's bytes are the QLIO link pseudo-header + data).
@@ -47,10 +50,15 @@ struct CaptureInput {
   CaptureFormat format = CaptureFormat::kPcap;
   std::vector<link::CanCaptureRecord> can;
   std::vector<link::PcapngRecord> packets;
+  /// Records the reader could not parse and skipped, or where it stopped (a truncated pcap), in
+  /// words; analyze() counts them as problems.packets_malformed.
+  std::vector<std::string> read_problems;
 };
 
-/// Reads and parses a capture file (format by detect_capture_format). Throws link::CaptureError
-/// (path and problem) for unreadable files, unknown formats and malformed containers.
+/// Reads and parses a capture file (format by detect_capture_format). Bad CAN packets and candump
+/// lines are skipped and a pcap cut inside a packet is read up to the cut (read_problems says
+/// what); throws link::CaptureError (path and problem) for unreadable files, unknown formats and
+/// a malformed pcapng.
 CaptureInput read_capture(const std::string& path);
 
 // ---- Configuration ----------------------------------------------------------------------------

@@ -134,6 +134,9 @@ std::vector<uint8_t> read_file_bytes(const std::string& path) {
   return bytes;
 }
 
+std::vector<link::CanCaptureRecord> parse_candump_lines(std::string_view text,
+                                                        std::vector<std::string>* problems);
+
 }  // namespace
 
 std::string_view to_string(CaptureFormat format) {
@@ -171,6 +174,18 @@ CaptureFormat detect_capture_format(std::span<const uint8_t> head) {
 }
 
 std::vector<link::CanCaptureRecord> parse_candump(std::string_view text) {
+  return parse_candump_lines(text, nullptr);
+}
+
+std::vector<link::CanCaptureRecord> parse_candump(std::string_view text,
+                                                  std::vector<std::string>& problems) {
+  return parse_candump_lines(text, &problems);
+}
+
+namespace {
+
+std::vector<link::CanCaptureRecord> parse_candump_lines(std::string_view text,
+                                                        std::vector<std::string>* problems) {
   std::vector<link::CanCaptureRecord> records;
   std::size_t line_number = 0;
   while (!text.empty()) {
@@ -202,11 +217,15 @@ std::vector<link::CanCaptureRecord> parse_candump(std::string_view text) {
       if (!t_ns) throw link::CaptureError(fmt::format("timestamp '{}' invalid", fields[0]));
       records.push_back({*t_ns, parse_candump_frame(fields[2])});
     } catch (const link::CaptureError& e) {
-      throw link::CaptureError(fmt::format("candump line {}: {}", line_number, e.what()));
+      const std::string what = fmt::format("candump line {}: {}", line_number, e.what());
+      if (problems == nullptr) throw link::CaptureError(what);
+      problems->push_back(what);
     }
   }
   return records;
 }
+
+}  // namespace
 
 CaptureInput read_capture(const std::string& path) {
   const std::vector<uint8_t> bytes = read_file_bytes(path);
@@ -218,7 +237,7 @@ CaptureInput read_capture(const std::string& path) {
   }
   switch (input.format) {
     case CaptureFormat::kPcap:
-      input.can = link::read_can_pcap(path);
+      input.can = link::read_can_pcap(path, input.read_problems);
       break;
     case CaptureFormat::kPcapng: {
       try {
@@ -231,14 +250,15 @@ CaptureInput read_capture(const std::string& path) {
       });
       if (can) {  // CAN frames in pcapng: libpcap reads them as it reads a pcap
         input.packets.clear();
-        input.can = link::read_can_pcap(path);
+        input.can = link::read_can_pcap(path, input.read_problems);
       }
       break;
     }
     case CaptureFormat::kCandump:
       try {
         input.can = parse_candump(
-            std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+            std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()),
+            input.read_problems);
       } catch (const link::CaptureError& e) {
         throw link::CaptureError(fmt::format("{}: {}", path, e.what()));
       }

@@ -386,7 +386,11 @@ CanFrame parse_socketcan_packet(const pcap_pkthdr& header, const uint8_t* data) 
 
 }  // namespace
 
-std::vector<CanCaptureRecord> read_can_pcap(const std::string& path) {
+namespace {
+
+/// Reads the pcap; with `problems` bad packets and a truncation are described there, else thrown.
+std::vector<CanCaptureRecord> read_can_pcap_impl(const std::string& path,
+                                                 std::vector<std::string>* problems) {
   char errbuf[PCAP_ERRBUF_SIZE] = {};
   std::unique_ptr<pcap_t, PcapCloser> pcap(
       pcap_open_offline_with_tstamp_precision(path.c_str(), PCAP_TSTAMP_PRECISION_NANO, errbuf));
@@ -399,20 +403,36 @@ std::vector<CanCaptureRecord> read_can_pcap(const std::string& path) {
   pcap_pkthdr* header = nullptr;
   const u_char* data = nullptr;
   int rc = 0;
-  while ((rc = pcap_next_ex(pcap.get(), &header, &data)) == 1) {
+  std::size_t index = 0;
+  for (; (rc = pcap_next_ex(pcap.get(), &header, &data)) == 1; ++index) {
     try {
       const int64_t t_ns = static_cast<int64_t>(header->ts.tv_sec) * kNsPerSecond +
                            static_cast<int64_t>(header->ts.tv_usec);
       records.push_back({t_ns, parse_socketcan_packet(*header, data)});
     } catch (const CaptureError& e) {
-      throw CaptureError(fmt::format("{}: packet {}: {}", path, records.size(), e.what()));
+      const std::string what = fmt::format("{}: packet {}: {}", path, index, e.what());
+      if (problems == nullptr) throw CaptureError(what);
+      problems->push_back(what);
     }
   }
   if (rc == PCAP_ERROR) {
-    throw CaptureError(
-        fmt::format("{}: after packet {}: {}", path, records.size(), pcap_geterr(pcap.get())));
+    const std::string what =
+        fmt::format("{}: after packet {}: {}", path, index, pcap_geterr(pcap.get()));
+    if (problems == nullptr) throw CaptureError(what);
+    problems->push_back(what);
   }
   return records;
+}
+
+}  // namespace
+
+std::vector<CanCaptureRecord> read_can_pcap(const std::string& path) {
+  return read_can_pcap_impl(path, nullptr);
+}
+
+std::vector<CanCaptureRecord> read_can_pcap(const std::string& path,
+                                            std::vector<std::string>& problems) {
+  return read_can_pcap_impl(path, &problems);
 }
 
 // ---- parse_pcapng ----

@@ -157,6 +157,12 @@ struct CanCaptureRecord {
 /// link type, a truncated file, or a packet whose lengths or flags are inconsistent (RTR and
 /// error frames included: CanFrame carries data frames only).
 std::vector<CanCaptureRecord> read_can_pcap(const std::string& path);
+/// The same, tolerant of bad packets (for analysis): a packet that breaks the format is skipped and
+/// described in `problems` ("packet 3: RTR frame (not a data frame)"), and a file cut inside a
+/// packet ends the records there, the truncation described. Still throws CaptureError when the file
+/// cannot be opened or is not LINKTYPE_CAN_SOCKETCAN.
+std::vector<CanCaptureRecord> read_can_pcap(const std::string& path,
+                                            std::vector<std::string>& problems);
 
 struct PcapngRecord {
   uint32_t interface_id = 0;

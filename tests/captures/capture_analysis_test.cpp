@@ -525,7 +525,29 @@ TEST(CaptureFormat, TruncatedFilesAndMismatchedLinksAreClearErrors) {
   bytes.resize(bytes.size() - 5);
   const std::string cut = scratch.file("cut.pcap");
   link::test::write_bytes(cut, bytes);
-  EXPECT_THROW(read_capture(cut), link::CaptureError);
+  // A pcap cut inside its last packet (an emulator killed mid-write): read up to the cut.
+  const CaptureInput cut_input = read_capture(cut);
+  ASSERT_EQ(cut_input.read_problems.size(), 1u);
+  EXPECT_NE(cut_input.read_problems[0].find("truncated"), std::string::npos)
+      << cut_input.read_problems[0];
+  EXPECT_EQ(cut_input.can.size(), frames.size() - 1);
+  const CaptureAnalysis cut_analysis = analyze(cut_input, config_for("can:1M"));
+  EXPECT_EQ(cut_analysis.problems.packets_malformed, 1u);
+  EXPECT_EQ(cut_analysis.totals.frames, frames.size() - 1);
+  // A candump log with a broken line: the line is skipped and named.
+  const std::string log = scratch.file("bad.log");
+  {
+    link::CandumpWriter writer(log);
+    for (const TimedFrame& f : frames) writer.write_ns(f.t_end_ns, f.frame);
+  }
+  std::string text = link::test::read_text(log);
+  text.insert(text.find('\n') + 1, "(1700000000.000000) can0 7E0#ABC\n");
+  link::test::write_bytes(log, {reinterpret_cast<const uint8_t*>(text.data()), text.size()});
+  const CaptureInput log_input = read_capture(log);
+  ASSERT_EQ(log_input.read_problems.size(), 1u);
+  EXPECT_NE(log_input.read_problems[0].find("candump line 2: odd number"), std::string::npos)
+      << log_input.read_problems[0];
+  EXPECT_EQ(log_input.can.size(), frames.size());
   EXPECT_THROW(read_capture(scratch.file("missing.pcap")), link::CaptureError);
   try {
     analyze(read_capture(path), config_for("uart:921600"));
