@@ -25,6 +25,10 @@ local kMaxGammaZeros = 20
 local kLinkHeaderBytes = 8
 local kLinkKindUart = 1
 local kLinkKindSpi = 2
+-- The SPI transfer format (link/spi_framing.hpp): per side, status, seq, u16 LE length, CRC-32C LE
+-- over bytes 0-3 and the payload, payload, zero padding.
+local kSpiHeaderBytes = 8
+local kSpiValid, kSpiStart, kSpiEnd, kSpiPending, kSpiReserved = 0x01, 0x02, 0x04, 0x08, 0xF0
 
 local qlio = Proto("qlio", "QLIO co-processor/host protocol")
 local qlio_link = Proto("qlio_link", "QLIO link capture (UART frame / SPI transfer)")
@@ -120,6 +124,22 @@ local L = {
   crc = ProtoField.uint32("qlio_link.crc", "CRC-32C (received)", base.HEX),
   crc_computed = ProtoField.uint32("qlio_link.crc_computed", "CRC-32C (computed)", base.HEX),
   crc_valid = ProtoField.bool("qlio_link.crc_valid", "CRC-32C matches"),
+  spi_side = ProtoField.string("qlio_link.spi.side", "SPI side"),
+  spi_status = ProtoField.uint8("qlio_link.spi.status", "Status", base.HEX),
+  spi_valid = ProtoField.bool("qlio_link.spi.valid", "VALID (a segment follows)", 8, nil, kSpiValid),
+  spi_start = ProtoField.bool("qlio_link.spi.start", "START (first segment)", 8, nil, kSpiStart),
+  spi_end = ProtoField.bool("qlio_link.spi.end", "END (last segment)", 8, nil, kSpiEnd),
+  spi_pending = ProtoField.bool("qlio_link.spi.pending", "PENDING (data ready)", 8, nil,
+                                kSpiPending),
+  spi_seq = ProtoField.uint8("qlio_link.spi.seq", "Segment sequence"),
+  spi_length = ProtoField.uint16("qlio_link.spi.length", "Segment payload length"),
+  spi_crc = ProtoField.uint32("qlio_link.spi.crc", "CRC-32C (received)", base.HEX),
+  spi_crc_valid = ProtoField.bool("qlio_link.spi.crc_valid", "CRC-32C matches"),
+  spi_segment = ProtoField.bytes("qlio_link.spi.segment", "Segment payload"),
+  spi_message_length = ProtoField.uint32("qlio_link.spi.message_length",
+                                         "Reassembled message length"),
+  spi_message_segments = ProtoField.uint32("qlio_link.spi.message_segments",
+                                           "Segments of the message"),
 }
 qlio_link.fields = {}
 for _, field in pairs(L) do table.insert(qlio_link.fields, field) end
@@ -134,7 +154,12 @@ local LE = {
   crc_mismatch = ProtoExpert.new("qlio_link.crc_mismatch", "CRC-32C mismatch",
                                  expert.group.CHECKSUM, expert.severity.ERROR),
 }
-qlio_link.experts = { LE.bad_header, LE.bad_cobs, LE.no_delimiter, LE.crc_mismatch }
+LE.bad_segment = ProtoExpert.new("qlio_link.spi.bad_segment", "Invalid SPI segment",
+                                 expert.group.MALFORMED, expert.severity.ERROR)
+LE.segment_dropped = ProtoExpert.new("qlio_link.spi.dropped", "SPI segment not reassembled",
+                                     expert.group.SEQUENCE, expert.severity.WARN)
+qlio_link.experts = { LE.bad_header, LE.bad_cobs, LE.no_delimiter, LE.crc_mismatch,
+                      LE.bad_segment, LE.segment_dropped }
 
 -- ---- Preferences (MEASUREMENTS parameters when no HANDSHAKE precedes) ----
 
@@ -502,6 +527,110 @@ local function dissect_uart(tvb, pinfo, tree, offset, length)
   qlio.dissector(payload, pinfo, tree)
 end
 
+-- ---- SPI transfers ----
+
+-- Reassembly per direction (0, 1) on the first pass, in capture order: the message a side's END
+-- segment completes is kept under that packet and side, so later passes show it again.
+local spi_rx = {}
+local spi_messages = {}
+local spi_dropped = {}
+
+function qlio_link.init()
+  spi_rx, spi_messages, spi_dropped = {}, {}, {}
+end
+
+local function u16le(raw, at) return raw:byte(at) + 256 * raw:byte(at + 1) end
+local function u32le(raw, at)
+  return ((raw:byte(at + 3) * 256 + raw:byte(at + 2)) * 256 + raw:byte(at + 1)) * 256 + raw:byte(at)
+end
+
+-- Checks one segment the way link/spi_framing.hpp's receiver does; returns nil or the reason.
+local function spi_segment_error(raw, status, length, crc_ok)
+  if bit32.band(status, kSpiReserved) ~= 0 then return "reserved status bits set" end
+  if length > #raw - kSpiHeaderBytes then
+    return string.format("length %d exceeds the transfer's %d payload bytes", length,
+                         #raw - kSpiHeaderBytes)
+  end
+  if not crc_ok then return "CRC-32C mismatch" end
+  return nil
+end
+
+-- First pass: feeds one valid segment of `direction` to its reassembly; returns true when it was
+-- accepted (false: dropped, a sequence gap or a segment without its START).
+local function spi_reassemble(key, direction, status, seq, payload)
+  local rx = spi_rx[direction]
+  local start = bit32.band(status, kSpiStart) ~= 0
+  if start then
+    rx = { parts = {}, next_seq = seq }
+    spi_rx[direction] = rx
+  end
+  if rx == nil or rx.next_seq ~= seq then
+    spi_rx[direction] = nil
+    return false
+  end
+  table.insert(rx.parts, payload)
+  rx.next_seq = (seq + 1) % 256
+  if bit32.band(status, kSpiEnd) ~= 0 then
+    spi_messages[key] = { bytes = table.concat(rx.parts), segments = #rx.parts }
+    spi_rx[direction] = nil
+  end
+  return true
+end
+
+local function dissect_spi_side(tvb, pinfo, tree, offset, length, side, direction)
+  local sub = tree:add(qlio_link, tvb(offset, length),
+                       string.format("%s (%s)", side, directions[direction] or "?"))
+  sub:add(L.spi_side, side):set_generated()
+  sub:add(side == "MOSI" and L.mosi or L.miso, tvb(offset, length))
+  if length < kSpiHeaderBytes then
+    sub:add_proto_expert_info(LE.bad_segment, "shorter than the 8-byte segment header")
+    return
+  end
+  local raw = tvb(offset, length):raw()
+  local status = raw:byte(1)
+  local status_item = sub:add(L.spi_status, tvb(offset, 1))
+  status_item:add(L.spi_valid, tvb(offset, 1))
+  status_item:add(L.spi_start, tvb(offset, 1))
+  status_item:add(L.spi_end, tvb(offset, 1))
+  status_item:add(L.spi_pending, tvb(offset, 1))
+  if bit32.band(status, kSpiValid) == 0 then
+    status_item:append_text(" (idle)")
+    return
+  end
+  local seq, seg_length, crc = raw:byte(2), u16le(raw, 3), u32le(raw, 5)
+  sub:add(L.spi_seq, tvb(offset + 1, 1))
+  sub:add_le(L.spi_length, tvb(offset + 2, 2))
+  sub:add_le(L.spi_crc, tvb(offset + 4, 4))
+  local crc_ok = false
+  if seg_length <= length - kSpiHeaderBytes then
+    local covered = raw:sub(1, 4) .. raw:sub(kSpiHeaderBytes + 1, kSpiHeaderBytes + seg_length)
+    crc_ok = crc32c(covered, #covered) == crc
+    sub:add(L.spi_crc_valid, crc_ok):set_generated()
+    if seg_length > 0 then sub:add(L.spi_segment, tvb(offset + kSpiHeaderBytes, seg_length)) end
+  end
+  local why = spi_segment_error(raw, status, seg_length, crc_ok)
+  if why then
+    sub:add_proto_expert_info(LE.bad_segment, why)
+    if not pinfo.visited then spi_rx[direction] = nil end
+    return
+  end
+  local key = pinfo.number .. ":" .. side
+  if not pinfo.visited then
+    local payload = raw:sub(kSpiHeaderBytes + 1, kSpiHeaderBytes + seg_length)
+    if not spi_reassemble(key, direction, status, seq, payload) then spi_dropped[key] = true end
+  end
+  if spi_dropped[key] then
+    sub:add_proto_expert_info(LE.segment_dropped, "sequence gap or no START: message discarded")
+  end
+  local message = spi_messages[key]
+  if message then
+    sub:add(L.spi_message_length, #message.bytes):set_generated()
+    sub:add(L.spi_message_segments, message.segments):set_generated()
+    local message_tvb = ByteArray.new(message.bytes, true):tvb("SPI message (" .. side .. ")")
+    qlio.dissector(message_tvb, pinfo, tree)
+  end
+end
+
 -- ---- Link pseudo-header ----
 
 function qlio_link.dissector(tvb, pinfo, tree)
@@ -530,8 +659,9 @@ function qlio_link.dissector(tvb, pinfo, tree)
   if kind == kLinkKindUart then
     dissect_uart(tvb, pinfo, root, kLinkHeaderBytes, length)
   elseif length > 0 then
-    root:add(L.mosi, tvb(kLinkHeaderBytes, length))
-    root:add(L.miso, tvb(kLinkHeaderBytes + length, length))
+    -- MOSI travels the way the pseudo-header's direction says, MISO the other way.
+    dissect_spi_side(tvb, pinfo, root, kLinkHeaderBytes, length, "MOSI", direction)
+    dissect_spi_side(tvb, pinfo, root, kLinkHeaderBytes + length, length, "MISO", 1 - direction)
   end
   return tvb:len()
 end

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "link/capture.hpp"
+#include "link/spi_framing.hpp"
 #include "protocol/codec.hpp"
 #include "tests/link/capture_test_util.hpp"
 
@@ -507,45 +508,124 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
   EXPECT_EQ(r[4].at("_ws.expert.message"), "unknown version or kind, or length mismatch");
 }
 
-TEST(DissectorSpi, ShowsThePseudoHeaderMosiAndMiso) {
+TEST(DissectorSpi, ParsesSegmentsAndReassemblesMessagesPerDirection) {
   SKIP_WITHOUT_TSHARK();
   ScratchDir scratch;
   const std::string path = scratch.file("spi.pcapng");
-  const LinkCapturePacket packet{CaptureLinkKind::kSpi,
-                                 CaptureDirection::kHostToCoprocessor,
-                                 kCaptureFlagCrcOk,
-                                 {0x01, 0x00, 0x00, 0x00, 0x10, 0x55},
-                                 {0xA5, 0x5A, 0xFF, 0x00, 0x12, 0x34}};
+  // 64-byte transfers carry 56 payload bytes. MISO (co-processor -> host: the host masters)
+  // carries the HANDSHAKE (its widths decode the MEASUREMENTS) and the MEASUREMENTS message;
+  // MOSI (host -> co-processor) the POSE_RESPONSE and the STATE_UPDATE. One
+  // transfer carries a segment each way. A HEARTBEAT on UART in between checks that the
+  // interfaces keep their own dissection.
+  constexpr std::size_t kTransferBytes = 64;
+  const std::vector<Sent> sent = conversation();
+  struct Side {
+    std::vector<std::vector<uint8_t>> transfers;
+    std::vector<std::size_t> ends;  ///< message index ending in each transfer, or -1
+    uint8_t seq = 0;
+  };
+  auto add = [&](Side& side, const std::vector<uint8_t>& message, std::size_t index) {
+    const std::size_t capacity = spi_payload_capacity(kTransferBytes);
+    const std::size_t n = spi_segment_count(message.size(), kTransferBytes);
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t from = i * capacity;
+      const std::size_t to = std::min(message.size(), from + capacity);
+      const uint8_t flags = (i == 0 ? kSpiStatusStart : 0) | (i + 1 == n ? kSpiStatusEnd : 0);
+      side.transfers.push_back(encode_spi_segment(
+          flags, side.seq++, std::span<const uint8_t>(message.data() + from, to - from),
+          kTransferBytes));
+      side.ends.push_back(i + 1 == n ? index : std::size_t(-1));
+    }
+  };
+  Side miso, mosi;
+  add(miso, sent[0].bytes, 0);  // HANDSHAKE
+  add(miso, sent[3].bytes, 3);  // MEASUREMENTS
+  add(mosi, sent[2].bytes, 2);  // POSE_RESPONSE
+  add(mosi, sent[4].bytes, 4);  // STATE_UPDATE
+  for (std::size_t index : {2, 4}) {
+    ASSERT_GE(spi_segment_count(sent[index].bytes.size(), kTransferBytes), 2u)
+        << "message " << index << " should need more than one 56-byte segment";
+  }
+  const std::size_t transfers = std::max(miso.transfers.size(), mosi.transfers.size());
   {
     PcapngWriter writer(path);
-    const uint32_t uart = writer.add_interface(kLinkTypeUart, "uart0");
     const uint32_t spi = writer.add_interface(kLinkTypeSpi, "spi0");
-    writer.write_packet(spi, kT0Ns, encode_link_packet(packet), "transfer 0");
-    writer.write_packet(uart, kT0Ns + 1,
+    const uint32_t uart = writer.add_interface(kLinkTypeUart, "uart0");
+    for (std::size_t i = 0; i < transfers; ++i) {
+      LinkCapturePacket packet;
+      packet.kind = CaptureLinkKind::kSpi;
+      packet.direction = CaptureDirection::kHostToCoprocessor;
+      packet.wire =
+          i < mosi.transfers.size() ? mosi.transfers[i] : spi_idle_transfer(kTransferBytes);
+      packet.miso =
+          i < miso.transfers.size() ? miso.transfers[i] : spi_idle_transfer(kTransferBytes);
+      writer.write_packet(spi, kT0Ns + 1000 * static_cast<int64_t>(i), encode_link_packet(packet));
+    }
+    writer.write_packet(uart, kT0Ns + 1'000'000,
                         encode_link_packet({CaptureLinkKind::kUart,
                                             CaptureDirection::kCoprocessorToHost,
                                             kCaptureFlagCrcOk,
-                                            test::reference_uart_frame(conversation()[5].bytes),
+                                            test::reference_uart_frame(sent[5].bytes),
                                             {}}));
+    // A transfer whose MISO segment has a flipped payload bit: CRC mismatch, nothing decoded.
+    LinkCapturePacket bad;
+    bad.kind = CaptureLinkKind::kSpi;
+    bad.direction = CaptureDirection::kHostToCoprocessor;
+    bad.wire = spi_idle_transfer(kTransferBytes);
+    bad.miso = encode_spi_segment(kSpiStatusStart | kSpiStatusEnd, miso.seq, sent[5].bytes,
+                                  kTransferBytes);
+    bad.miso[kSpiHeaderBytes + 3] ^= 0x10;
+    writer.write_packet(spi, kT0Ns + 2'000'000, encode_link_packet(bad));
   }
   const std::vector<Record> r =
       dissect(scratch, path,
-              {"frame.interface_id", "qlio_link.kind", "qlio_link.direction", "qlio_link.length",
-               "qlio_link.mosi", "qlio_link.miso", "qlio_link.flags", "qlio.type", "_ws.col.Info"},
+              {"qlio_link.kind", "qlio_link.direction", "qlio_link.length", "qlio_link.spi.side",
+               "qlio_link.spi.seq", "qlio_link.spi.crc_valid", "qlio_link.spi.message_length",
+               "qlio_link.spi.message_segments", "qlio.type", "qlio.scan_id", "qlio.meas.group.key",
+               "qlio.meas.group.members", "_ws.expert.message"},
               "");
-  ASSERT_EQ(r.size(), 2u);
-  EXPECT_EQ(r[0].at("frame.interface_id"), "1");
-  EXPECT_EQ(r[0].at("qlio_link.kind"), "2");
-  EXPECT_EQ(r[0].at("qlio_link.direction"), "1");
-  EXPECT_EQ(r[0].at("qlio_link.length"), "6");
-  EXPECT_EQ(r[0].at("qlio_link.mosi"), hex(packet.wire));
-  EXPECT_EQ(r[0].at("qlio_link.miso"), hex(packet.miso));
-  EXPECT_EQ(r[0].at("qlio_link.flags"), "0x01");
-  EXPECT_EQ(r[0].at("qlio.type"), "");
-  EXPECT_EQ(r[0].at("_ws.col.Info"), "SPI host -> co-processor, 6 bytes");
-  EXPECT_EQ(r[1].at("qlio_link.kind"), "1");
-  EXPECT_EQ(r[1].at("qlio.type"), "6");
-  EXPECT_EQ(r[1].at("_ws.col.Info"), "HEARTBEAT seq=3 scan=0");
+  ASSERT_EQ(r.size(), transfers + 2);
+  auto join = [](const std::vector<std::string>& parts) {
+    std::string out;
+    for (const auto& p : parts) out += (out.empty() ? "" : ",") + p;
+    return out;
+  };
+  for (std::size_t i = 0; i < transfers; ++i) {
+    SCOPED_TRACE("transfer " + std::to_string(i));
+    EXPECT_EQ(r[i].at("qlio_link.kind"), "2");
+    EXPECT_EQ(r[i].at("qlio_link.direction"), "1");
+    EXPECT_EQ(r[i].at("qlio_link.length"), std::to_string(kTransferBytes));
+    EXPECT_EQ(r[i].at("qlio_link.spi.side"), "MOSI,MISO");
+    EXPECT_EQ(r[i].at("_ws.expert.message"), "");
+    std::vector<std::string> seqs, lengths, segments, types;
+    std::size_t ended_measurements = 0;
+    for (const Side* side : {&mosi, &miso}) {
+      if (i >= side->transfers.size()) continue;
+      seqs.push_back(std::to_string(i));
+      const std::size_t index = side->ends[i];
+      if (index == std::size_t(-1)) continue;
+      lengths.push_back(std::to_string(sent[index].bytes.size()));
+      segments.push_back(
+          std::to_string(spi_segment_count(sent[index].bytes.size(), kTransferBytes)));
+      types.push_back(
+          std::to_string(static_cast<int>(protocol::decode_header(sent[index].bytes)->type)));
+      if (index == 3) ++ended_measurements;
+    }
+    EXPECT_EQ(r[i].at("qlio_link.spi.seq"), join(seqs));
+    EXPECT_EQ(r[i].at("qlio_link.spi.message_length"), join(lengths));
+    EXPECT_EQ(r[i].at("qlio_link.spi.message_segments"), join(segments));
+    EXPECT_EQ(r[i].at("qlio.type"), join(types));
+    if (ended_measurements) {
+      EXPECT_EQ(r[i].at("qlio.meas.group.key"), "0x0000002d,0x00000007");
+      EXPECT_EQ(r[i].at("qlio.meas.group.members"), "2,1");
+    }
+  }
+  EXPECT_EQ(r[transfers].at("qlio_link.kind"), "1");
+  EXPECT_EQ(r[transfers].at("qlio.type"), "6");
+  const Record& corrupted = r[transfers + 1];
+  EXPECT_EQ(corrupted.at("qlio_link.spi.crc_valid"), "0");
+  EXPECT_EQ(corrupted.at("qlio.type"), "");
+  EXPECT_EQ(corrupted.at("_ws.expert.message"), "CRC-32C mismatch");
 }
 
 }  // namespace
