@@ -18,6 +18,7 @@
 #include "link/can_bus_client.hpp"
 #include "link/capture.hpp"
 #include "link/isotp_transport.hpp"
+#include "link/kernel_isotp_transport.hpp"
 #include "link/socketcan_channel.hpp"
 #include "link/spi_transport.hpp"
 #include "sim_link/link_config.hpp"
@@ -134,9 +135,20 @@ std::pair<std::string, bool> can_target(std::string_view spec, std::string_view 
 }
 
 std::unique_ptr<link::Transport> open_can(boost::asio::io_context& io, std::string_view spec,
-                                          NodeRole role) {
+                                          NodeRole role, std::string_view isotp) {
   const bool bus = spec.starts_with("canbus:");
   const auto [target, fd] = can_target(spec, spec.substr(bus ? 7 : 4));
+  if (isotp == "kernel") {
+    if (bus) {
+      throw common::InputError(fmt::format(
+          "--link '{}': --isotp kernel needs a SocketCAN interface (can:IFACE[@fd])", spec));
+    }
+    return std::make_unique<link::KernelIsoTpTransport>(
+        io, link::KernelIsoTpConfig{.interface_name = target, .isotp = isotp_config(role, fd)});
+  }
+  if (isotp != "qlio") {
+    throw common::InputError(fmt::format("--isotp '{}': expected qlio or kernel", isotp));
+  }
   std::shared_ptr<link::CanChannel> channel;
   if (bus) {
     channel = std::make_shared<link::CanBusClientChannel>(
@@ -171,11 +183,16 @@ std::unique_ptr<link::Transport> open_spi(boost::asio::io_context& io, std::stri
                                   std::chrono::system_clock::now().time_since_epoch() -
                                   std::chrono::steady_clock::now().time_since_epoch())
                                   .count();
-    config.on_transfer = [writer, interface, offset_ns](double t_s, std::span<const uint8_t> mosi,
-                                                        std::span<const uint8_t> miso) {
+    // MOSI goes from the master to the slave: the pseudo-header's direction is MOSI's.
+    const link::CaptureDirection mosi_direction = master == (role == NodeRole::kHost)
+                                                      ? link::CaptureDirection::kHostToCoprocessor
+                                                      : link::CaptureDirection::kCoprocessorToHost;
+    config.on_transfer = [writer, interface, offset_ns, mosi_direction](
+                             double t_s, std::span<const uint8_t> mosi,
+                             std::span<const uint8_t> miso) {
       link::LinkCapturePacket packet;
       packet.kind = link::CaptureLinkKind::kSpi;
-      packet.direction = link::CaptureDirection::kHostToCoprocessor;
+      packet.direction = mosi_direction;
       packet.wire.assign(mosi.begin(), mosi.end());
       packet.miso.assign(miso.begin(), miso.end());
       writer->write_packet(interface, link::seconds_to_ns(t_s) + offset_ns,
@@ -201,10 +218,12 @@ link::IsoTpConfig isotp_config(NodeRole role, bool fd) {
 
 std::unique_ptr<link::Transport> open_transport(boost::asio::io_context& io, std::string_view spec,
                                                 NodeRole role, std::string_view spi_role,
-                                                const std::string& capture_path) {
+                                                const std::string& capture_path,
+                                                std::string_view isotp) {
   try {
     if (spec.starts_with("spi:")) return open_spi(io, spec, role, spi_role, capture_path);
-    if (spec.starts_with("can:") || spec.starts_with("canbus:")) return open_can(io, spec, role);
+    if (spec.starts_with("can:") || spec.starts_with("canbus:"))
+      return open_can(io, spec, role, isotp);
     if (spec.starts_with("uart:")) {
       return std::make_unique<link::UartTransport>(io, parse_uart_spec(spec));
     }
@@ -224,9 +243,10 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   CoprocessorDaemonConfig config;
   config.node = pipeline::coprocessor_node_config(daemon_run_config(profile, o.mode));
   config.replay = replay_config(o);
+  config.ping_period_s = o.ping_period_s;
   auto source = open_source(o.source, profile, o.duration_s);
   boost::asio::io_context io;
-  auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture);
+  auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture, o.isotp);
   CoprocessorDaemon daemon(io, *transport, *source, config);
   run_until_done(io, daemon);
   const CoprocessorDaemonReport report = daemon.report();
@@ -234,6 +254,11 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   write_json(std::filesystem::path(o.out_dir) / "coprocessor_report.json", to_json(report));
   fmt::print("scans {} fused {} latency p50 {:.1f} ms p99 {:.1f} ms\n", report.scans_replayed,
              report.scans_fused, report.latency.p50_ms, report.latency.p99_ms);
+  if (report.clock_offset) {
+    fmt::print("clock offset (host - co-processor) {:.3f} ms +- {:.3f} ms ({} pings)\n",
+               1e3 * report.clock_offset->offset_s, 1e3 * report.clock_offset->uncertainty_s,
+               report.clock_offset->samples);
+  }
   return report.timed_out ? 2 : 0;
 }
 
@@ -244,7 +269,7 @@ int run_host_daemon(const DaemonOptions& o) {
   config.replay = replay_config(o);
   auto source = open_source(o.source, profile, o.duration_s);
   boost::asio::io_context io;
-  auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture);
+  auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture, o.isotp);
   HostDaemon daemon(io, *transport, *source, config);
   run_until_done(io, daemon);
   const HostDaemonReport report = daemon.report();

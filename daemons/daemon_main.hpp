@@ -27,8 +27,10 @@ struct DaemonOptions {
   std::string out_dir = "qlio-daemon";
   double duration_s = 0.0;  ///< data seconds to replay; 0: all (sim: 60 s)
   double speed = 1.0;
+  double ping_period_s = 0.5;  ///< co-processor: clock-offset pings (0: none)
   std::string role;     ///< spi: master or slave; empty: the host masters, the co-processor slaves
   std::string capture;  ///< spi: pcapng of every transfer (LINKTYPE_USER1, docs/captures.md)
+  std::string isotp = "qlio";  ///< can: the ISO-TP: qlio (the project's) or kernel (can-isotp)
 };
 
 /// "uart:DEVICE@BAUD" -> the UART settings. Throws common::InputError naming the bad part.
@@ -61,9 +63,12 @@ link::IsoTpConfig isotp_config(NodeRole role, bool fd);
 /// ... and spi:SOCKET[@SCK] (the emulated SPI link: the slave listens on SOCKET, the master
 /// connects and clocks at SCK, default 10M; `spi_role` "master"/"slave", empty: the host is the
 /// master), with a pcapng capture of every transfer when `capture_path` is set.
+/// `isotp` "kernel" runs ISO-TP on can:IFACE by the kernel's can-isotp (KernelIsoTpTransport, the
+/// same ids and padding) instead of the project's ("qlio", the default).
 std::unique_ptr<link::Transport> open_transport(boost::asio::io_context& io, std::string_view spec,
                                                 NodeRole role, std::string_view spi_role = {},
-                                                const std::string& capture_path = {});
+                                                const std::string& capture_path = {},
+                                                std::string_view isotp = "qlio");
 
 /// Runs one daemon until its run ends or SIGINT/SIGTERM; writes <out>/coprocessor_report.json or
 /// <out>/host_report.json (+ trajectory.tum). Returns the process exit code.

@@ -24,14 +24,20 @@
 #include "link/frame_inbox.hpp"
 
 namespace qlio::link {
-namespace {
 
-[[noreturn]] void throw_os_error(const std::string& interface_name, const std::string& what,
-                                 int os_errno, const std::string& hint = {}) {
+void throw_can_os_error(const std::string& interface_name, const std::string& what, int os_errno,
+                        const std::string& hint) {
   std::string message =
       fmt::format("{}: {}: {}", interface_name, what, std::generic_category().message(os_errno));
   if (!hint.empty()) message += " (" + hint + ")";
   throw std::system_error(make_error_code(LinkErrc::kDeviceError), message);
+}
+
+namespace {
+
+void throw_os_error(const std::string& interface_name, const std::string& what, int os_errno,
+                    const std::string& hint = {}) {
+  throw_can_os_error(interface_name, what, os_errno, hint);
 }
 
 /// Closes the descriptor unless released (the constructor's error paths).
@@ -50,8 +56,9 @@ class FdGuard {
   int fd_;
 };
 
-/// A bound raw CAN socket on the interface (see SocketCanChannel's constructor).
-int open_can_socket(const SocketCanConfig& config) {
+}  // namespace
+
+int open_can_raw_socket(const SocketCanConfig& config) {
   const std::string& name = config.interface_name;
   FdGuard fd(::socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW));
   if (fd.get() < 0) {
@@ -79,6 +86,12 @@ int open_can_socket(const SocketCanConfig& config) {
       throw_os_error(name, "cannot enable CAN FD frames", errno);
     }
   }
+  if (config.receive_buffer_bytes > 0) {
+    const int bytes = config.receive_buffer_bytes;
+    if (::setsockopt(fd.get(), SOL_SOCKET, SO_RCVBUFFORCE, &bytes, sizeof(bytes)) != 0) {
+      ::setsockopt(fd.get(), SOL_SOCKET, SO_RCVBUF, &bytes, sizeof(bytes));  // capped by rmem_max
+    }
+  }
   sockaddr_can address{};
   address.can_family = AF_CAN;
   address.can_ifindex = static_cast<int>(index);
@@ -87,6 +100,8 @@ int open_can_socket(const SocketCanConfig& config) {
   }
   return fd.release();
 }
+
+namespace {
 
 /// The kernel's frame for ours; returns the bytes to write (CAN_MTU or CANFD_MTU).
 std::size_t to_kernel(const CanFrame& frame, canfd_frame& out) {
@@ -129,7 +144,7 @@ class SocketCanChannel::Impl : public std::enable_shared_from_this<Impl> {
   Impl(boost::asio::io_context& io, SocketCanConfig config)
       : io_(io),
         config_(std::move(config)),
-        descriptor_(io, open_can_socket(config_)),
+        descriptor_(io, open_can_raw_socket(config_)),
         retry_timer_(io),
         inbox_(io, config_.max_queued_frames) {}
 

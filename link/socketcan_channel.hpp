@@ -19,9 +19,22 @@ struct SocketCanConfig {
   bool fd = false;
   /// Received frames not yet read; frames arriving beyond that are dropped (counted).
   std::size_t max_queued_frames = 8192;
+  /// The socket's receive buffer (SO_RCVBUF, or SO_RCVBUFFORCE where permitted; best effort):
+  /// the kernel's default (~200 kB, ~250 frames) overflows under a burst that vcan delivers at
+  /// once, e.g. the 715 frames of a 5000-byte classic ISO-TP message.
+  int receive_buffer_bytes = 4 << 20;
   /// A write the interface refuses for a full transmit queue (ENOBUFS) is retried after this.
   double enobufs_retry_s = 200e-6;
 };
+
+/// A bound raw CAN socket on the interface, the channel's (CAN_RAW_FD_FRAMES with config.fd);
+/// throws like SocketCanChannel's constructor. For other drivers on the same interface (the kernel
+/// ISO-TP transport's frame counter).
+int open_can_raw_socket(const SocketCanConfig& config);
+
+/// std::system_error (LinkErrc::kDeviceError) "<interface>: <what>: <OS error> (<hint>)".
+[[noreturn]] void throw_can_os_error(const std::string& interface_name, const std::string& what,
+                                     int os_errno, const std::string& hint = {});
 
 /// Not thread safe: use it from the io_context's thread. Handlers never run inside the call that
 /// starts the operation. The socket receives every frame on the interface except its own (the

@@ -2,6 +2,7 @@
 // can-utils' isotpsend / isotprecv (hex bytes), for interop checks against the kernel's can-isotp:
 //   qlio-isotp send --iface vcan0 --tx 0x700 --rx 0x701 [--fd] < hex
 //   qlio-isotp recv --iface vcan0 --tx 0x701 --rx 0x700 [--fd] [--timeout S] > hex
+// --isotp kernel does the same through the kernel's can-isotp socket (KernelIsoTpTransport).
 
 #include <fmt/format.h>
 
@@ -13,6 +14,7 @@
 #include <sstream>
 
 #include "link/isotp_transport.hpp"
+#include "link/kernel_isotp_transport.hpp"
 #include "link/socketcan_channel.hpp"
 
 namespace {
@@ -21,6 +23,7 @@ struct Options {
   std::string mode, iface = "vcan0";
   uint32_t tx_id = 0x700, rx_id = 0x701;
   bool fd = false;
+  std::string isotp = "qlio";
   double timeout_s = 5.0;
 };
 
@@ -38,23 +41,31 @@ qlio::link::Bytes read_hex(std::istream& in) {
 
 int run(const Options& o) {
   boost::asio::io_context io;
-  auto channel = std::make_shared<qlio::link::SocketCanChannel>(
-      io, qlio::link::SocketCanConfig{.interface_name = o.iface, .fd = o.fd});
   qlio::link::IsoTpConfig config;
   config.tx_id = o.tx_id;
   config.rx_id = o.rx_id;
   config.fd = o.fd;
   config.tx_dl = o.fd ? 64 : 8;
   config.brs = o.fd;
-  qlio::link::IsoTpTransport transport(io, channel, config);
+  std::unique_ptr<qlio::link::Transport> transport;
+  if (o.isotp == "kernel") {
+    transport = std::make_unique<qlio::link::KernelIsoTpTransport>(
+        io, qlio::link::KernelIsoTpConfig{.interface_name = o.iface, .isotp = config});
+  } else {
+    transport = std::make_unique<qlio::link::IsoTpTransport>(
+        io,
+        std::make_shared<qlio::link::SocketCanChannel>(
+            io, qlio::link::SocketCanConfig{.interface_name = o.iface, .fd = o.fd}),
+        config);
+  }
   std::error_code result = std::make_error_code(std::errc::timed_out);
   if (o.mode == "send") {
-    transport.async_send(read_hex(std::cin), [&](std::error_code ec) {
+    transport->async_send(read_hex(std::cin), [&](std::error_code ec) {
       result = ec;
       io.stop();
     });
   } else {
-    transport.async_receive([&](std::error_code ec, qlio::link::Bytes message) {
+    transport->async_receive([&](std::error_code ec, qlio::link::Bytes message) {
       result = ec;
       if (!ec) {
         std::string line;
@@ -83,6 +94,9 @@ int main(int argc, char** argv) {
   app.add_option("--rx", o.rx_id, "id we receive on");
   app.add_flag("--fd", o.fd, "CAN FD frames (64-byte link data length, bit-rate switch)");
   app.add_option("--timeout", o.timeout_s, "seconds")->capture_default_str();
+  app.add_option("--isotp", o.isotp, "qlio (the project's ISO-TP) or kernel (can-isotp)")
+      ->check(CLI::IsMember({"qlio", "kernel"}))
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   try {
     return run(o);

@@ -5,6 +5,7 @@
 
 #include <boost/asio/io_context.hpp>
 #include <cstdint>
+#include <cstdlib>
 #include <functional>
 #include <memory>
 #include <numeric>
@@ -12,7 +13,10 @@
 #include <vector>
 
 #include "link/errors.hpp"
+#include "link/isotp_transport.hpp"
+#include "link/kernel_isotp_transport.hpp"
 #include "link/loopback_transport.hpp"
+#include "link/socketcan_channel.hpp"
 #include "link/spi_transport.hpp"
 #include "link/transport.hpp"
 #include "link/uart_transport.hpp"
@@ -37,9 +41,64 @@ struct TransportBackend {
   std::string name;
   std::size_t max_message_bytes = 0;  ///< what the factory configured
   std::function<TransportPair(boost::asio::io_context&)> make;
+  /// Why the backend cannot run here (the test skips), empty if it can; unset: always runs.
+  std::function<std::string()> unavailable{};
 };
 
 constexpr std::size_t kSuiteMaxMessageBytes = 8192;
+
+// ---- SocketCAN backends: ISO-TP on $QLIO_VCAN (default vcan0), skipped without it ----------
+
+std::string vcan_name() {
+  const char* name = std::getenv("QLIO_VCAN");
+  return name != nullptr && *name != '\0' ? name : "vcan0";
+}
+
+/// The ISO-TP settings of one end (the daemons' ids, CAN FD with BRS, 0xCC padding).
+IsoTpConfig suite_isotp(bool a_end, bool fd) {
+  IsoTpConfig c;
+  c.tx_id = a_end ? 0x7E0 : 0x7E8;
+  c.rx_id = a_end ? 0x7E8 : 0x7E0;
+  c.fd = fd;
+  c.tx_dl = fd ? 64 : 8;
+  c.brs = fd;
+  c.padding = 0xCC;
+  c.max_message_bytes = kSuiteMaxMessageBytes;
+  return c;
+}
+
+std::unique_ptr<Transport> kernel_end(boost::asio::io_context& io, bool a_end, bool fd) {
+  return std::make_unique<KernelIsoTpTransport>(
+      io, KernelIsoTpConfig{.interface_name = vcan_name(), .isotp = suite_isotp(a_end, fd)});
+}
+
+std::unique_ptr<Transport> qlio_end(boost::asio::io_context& io, bool a_end, bool fd) {
+  auto channel = std::make_shared<SocketCanChannel>(
+      io, SocketCanConfig{.interface_name = vcan_name(), .fd = fd});
+  return std::make_unique<IsoTpTransport>(io, channel, suite_isotp(a_end, fd));
+}
+
+/// Empty when a kernel ISO-TP end opens on the interface, else why not.
+std::string kernel_isotp_unavailable() {
+  try {
+    boost::asio::io_context io;
+    kernel_end(io, true, true);
+    return {};
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+}
+
+TransportBackend kernel_isotp_backend(const std::string& name, bool a_kernel, bool b_kernel,
+                                      bool fd) {
+  return {name, kSuiteMaxMessageBytes,
+          [=](boost::asio::io_context& io) {
+            auto a = a_kernel ? kernel_end(io, true, fd) : qlio_end(io, true, fd);
+            auto b = b_kernel ? kernel_end(io, false, fd) : qlio_end(io, false, fd);
+            return TransportPair{std::move(a), std::move(b), nullptr};
+          },
+          kernel_isotp_unavailable};
+}
 
 std::vector<TransportBackend> backends() {
   return {
@@ -62,6 +121,10 @@ std::vector<TransportBackend> backends() {
                                        .max_message_bytes = kSuiteMaxMessageBytes});
          return TransportPair{std::move(master), std::move(slave), nullptr};
        }},
+      // The kernel's can-isotp at both ends, and against the project's ISO-TP (one end each).
+      kernel_isotp_backend("kernel_isotp_socketcan_fd", true, true, true),
+      kernel_isotp_backend("kernel_isotp_to_qlio_socketcan_fd", true, false, true),
+      kernel_isotp_backend("kernel_isotp_to_qlio_socketcan_classic", true, false, false),
   };
 }
 
@@ -69,8 +132,15 @@ const std::vector<std::size_t> kSizes = {1, 7, 62, 1500, 5000};
 
 class TransportSuite : public ::testing::TestWithParam<TransportBackend> {
  protected:
-  void SetUp() override { pair_ = GetParam().make(io_); }
+  void SetUp() override {
+    if (GetParam().unavailable) {
+      const std::string why = GetParam().unavailable();
+      if (!why.empty()) GTEST_SKIP() << why;
+    }
+    pair_ = GetParam().make(io_);
+  }
   void TearDown() override {
+    if (!pair_.a) return;  // skipped
     pair_.a.reset();
     pair_.b.reset();
     io_.restart();
