@@ -404,7 +404,7 @@ class Analyzer {
     }
   }
 
-  // ---- SPI: segments on MOSI (host -> co-processor) and MISO (co-processor -> host) ----
+  // ---- SPI: segments on MOSI (master -> slave: the pseudo-header's direction) and MISO ----
 
   struct SpiSide {
     std::optional<link::SpiReassembler> reassembler;
@@ -413,7 +413,7 @@ class Analyzer {
 
   void run_spi() {
     CaptureTotals& totals = result_.totals;
-    std::array<SpiSide, 2> sides;  // [0] MISO: co-processor -> host, [1] MOSI
+    std::array<SpiSide, 2> sides;  // [0] co-processor -> host, [1] host -> co-processor
     std::optional<std::size_t> transfer_bytes;
     for (std::size_t i = 0; i < input_.packets.size(); ++i) {
       const link::PcapngRecord& record = input_.packets[i];
@@ -442,9 +442,13 @@ class Analyzer {
       totals.payload_bytes += 2 * n;
       totals.payload_bytes_coprocessor_to_host += n;
       totals.payload_bytes_host_to_coprocessor += n;
-      const std::span<const uint8_t> lines[2] = {packet.miso, packet.wire};
-      const bool carries[2] = {n > 0 && (packet.miso[0] & link::kSpiStatusValid) != 0,
-                               n > 0 && (packet.wire[0] & link::kSpiStatusValid) != 0};
+      // MOSI goes the way the pseudo-header says (master to slave), MISO the other way.
+      const bool mosi_to_host = packet.direction == link::CaptureDirection::kCoprocessorToHost;
+      const std::span<const uint8_t> lines[2] = {mosi_to_host ? packet.wire : packet.miso,
+                                                 mosi_to_host ? packet.miso : packet.wire};
+      const char* line_names[2] = {mosi_to_host ? "MOSI" : "MISO", mosi_to_host ? "MISO" : "MOSI"};
+      const bool carries[2] = {n > 0 && (lines[0][0] & link::kSpiStatusValid) != 0,
+                               n > 0 && (lines[1][0] & link::kSpiStatusValid) != 0};
       totals.frames_coprocessor_to_host += carries[0];
       totals.frames_host_to_coprocessor += carries[1];
       const int carrying = int{carries[0]} + int{carries[1]};
@@ -467,7 +471,7 @@ class Analyzer {
             after.messages_discarded - before.messages_discarded;
         if (after.dropped() != before.dropped()) {
           note(fmt::format("packet {} (t {:.6f} s): {} segment dropped", i,
-                           frames_[index].t_start_s, s == 0 ? "MISO" : "MOSI"));
+                           frames_[index].t_start_s, line_names[s]));
         }
         if (after.segments_accepted != before.segments_accepted) {
           side.pending.push_back({index, line_bits, n, busy_s / std::max(1, carrying), false});

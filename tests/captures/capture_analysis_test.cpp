@@ -431,7 +431,13 @@ TEST(UartCapture, DeframesChecksCrcsAndCountsWireBytes) {
 
 // ---- SPI ----
 
-TEST(SpiCapture, ReassemblesSegmentsOfBothLines) {
+class SpiCapture : public ::testing::TestWithParam<bool> {};
+
+INSTANTIATE_TEST_SUITE_P(Master, SpiCapture, ::testing::Values(false, true),
+                         [](const auto& info) { return info.param ? "Coprocessor" : "Host"; });
+
+TEST_P(SpiCapture, ReassemblesSegmentsOfBothLines) {
+  const bool coprocessor_masters = GetParam();
   const AnalysisConfig config = config_for("spi:10M");
   const auto sent = test::conversation();
   constexpr std::size_t kTransfer = 256;
@@ -444,7 +450,7 @@ TEST(SpiCapture, ReassemblesSegmentsOfBothLines) {
     const uint32_t iface = writer.add_interface(link::kLinkTypeSpi, "spi");
     int64_t t = kT0Ns;
     for (const auto& tr : transfers) {
-      writer.write_packet(iface, t, test::spi_packet(tr));
+      writer.write_packet(iface, t, test::spi_packet(tr, coprocessor_masters));
       t += 300'000;  // a transfer (~207 us at 10 MHz) and a gap
       mosi_segments += tr.mosi_segment;
       miso_segments += tr.miso_segment;

@@ -201,12 +201,16 @@ inline std::vector<SpiTransfer> spi_transfers(const std::vector<SentMessage>& me
   return out;
 }
 
-inline std::vector<uint8_t> spi_packet(const SpiTransfer& t) {
+/// The transfer as the master captured it. `t` names the lines as if the host mastered; with the
+/// co-processor as the master the lines swap (MOSI carries its segments) and so does the
+/// pseudo-header's direction (MOSI's).
+inline std::vector<uint8_t> spi_packet(const SpiTransfer& t, bool coprocessor_masters = false) {
   link::LinkCapturePacket p;
   p.kind = link::CaptureLinkKind::kSpi;
-  p.direction = link::CaptureDirection::kHostToCoprocessor;
-  p.wire = t.mosi;
-  p.miso = t.miso;
+  p.direction = coprocessor_masters ? link::CaptureDirection::kCoprocessorToHost
+                                    : link::CaptureDirection::kHostToCoprocessor;
+  p.wire = coprocessor_masters ? t.miso : t.mosi;
+  p.miso = coprocessor_masters ? t.mosi : t.miso;
   return link::encode_link_packet(p);
 }
 
