@@ -60,7 +60,7 @@ copy_with_libs() {
 busybox="$(command -v busybox)"
 cp "$busybox" "$rootfs/bin/busybox"
 for applet in sh mount mkdir cat echo ls sleep poweroff insmod grep wc head tail seq sed tr \
-  timeout dd cmp od printf true false test kill date rm env; do
+  timeout dd cmp od printf true false test kill date rm env stat; do
   ln -sf busybox "$rootfs/bin/$applet"
 done
 copy_with_libs "$(command -v ip)" sbin
@@ -139,31 +139,54 @@ isotp_interop() {
     qlio-isotp recv --iface vcan0 --tx 0x701 --rx 0x700 $qflags >/tmp/got.hex & pid=$!; sleep 0.3
     isotpsend $kflags -s 0x700 -d 0x701 vcan0 </tmp/msg.hex; wait $pid || return 1
   else
-    isotprecv $kflags -s 0x701 -d 0x700 vcan0 >/tmp/got.hex & pid=$!; sleep 0.3
+    if [ "$direction" = qlio_to_kernel_socket ]; then
+      # The kernel's can-isotp receiving through our tool (isotprecv cannot print 5000 bytes).
+      qlio-isotp recv --isotp kernel --iface vcan0 --tx 0x701 --rx 0x700 $qflags >/tmp/got.hex &
+    else
+      isotprecv $kflags -s 0x701 -d 0x700 vcan0 >/tmp/got.hex &
+    fi
+    pid=$!; sleep 0.3
     qlio-isotp send --iface vcan0 --tx 0x700 --rx 0x701 $qflags </tmp/msg.hex || { kill $pid; return 1; }
     sleep 0.3; kill $pid 2>/dev/null
   fi
   [ "$(tr -d ' \n' </tmp/got.hex | tr a-f A-F)" = "$(tr -d ' \n' </tmp/msg.hex | tr a-f A-F)" ]
 }
 if [ -x /qlio/qlio-isotp ]; then
-  # 5000 bytes from us to the kernel is not checked: the kernel's receiver answers our long FF
-  # with FC CTS and every CF reaches the bus (candump), but isotprecv prints no message;
-  # under investigation (docs/links.md).
-  for size in 7 62 1500 5000; do
+  # 5000 bytes from us to the kernel: Debian 12's isotprecv (can-utils 2020.11) reads into a
+  # 5000-byte buffer and prints only reads shorter than it, so a 5000-byte message prints
+  # nothing (docs/links.md); 4999 bytes (the >4095 escape as well) go to isotprecv, 5000 to the
+  # kernel's can-isotp socket through qlio-isotp --isotp kernel.
+  for size in 7 62 1500 4999 5000; do
     for direction in kernel_to_qlio qlio_to_kernel; do
-      [ "$size" = 5000 ] && [ "$direction" = qlio_to_kernel ] && continue
+      [ "$size" = 4999 ] && [ "$direction" = kernel_to_qlio ] && continue
+      [ "$size" = 5000 ] && [ "$direction" = qlio_to_kernel ] && direction=qlio_to_kernel_socket
       check "isotp_${direction}_classic_$size" isotp_interop $direction $size "" ""
       check "isotp_${direction}_fd_$size" isotp_interop $direction $size "-L 72:64:1" "--fd"
     done
   done
 fi
+# A number from a daemon's (pretty-printed) JSON report: json_number FILE KEY.
+json_number() { sed -n "s/.*\"$2\": \([0-9][0-9]*\).*/\1/p" "$1" | head -1; }
+# Every scan the co-processor replayed was answered (fused, or replayed before the link was up).
+all_scans_answered() {
+  r="$1/coprocessor_report.json"
+  replayed=$(json_number "$r" scans_replayed); fused=$(json_number "$r" scans_fused)
+  before=$(json_number "$r" scans_before_link)
+  echo "scans replayed $replayed fused $fused before the link $before"
+  [ -n "$replayed" ] && [ "$replayed" -gt 0 ] && [ $((fused + before)) = "$replayed" ] &&
+    grep -q '"timed_out": false' "$r"
+}
 # The daemons as two processes over vcan0 with ISO-TP on CAN FD, the kernel's candump reading
-# the frames they send (ids 0x7E0 co-processor, 0x7E8 host).
+# the frames they send (ids 0x7E0 co-processor, 0x7E8 host). The host's ISO-TP is the kernel's
+# can-isotp (--isotp kernel), the co-processor's the project's.
+# 1.5 s of data at a fifth of real time: the VM emulates the CPU in software, several times
+# slower than the machine; at half speed the nodes' compute (not the link) fell behind on a loaded
+# machine (latency growing ~150 ms per scan) and the co-processor's drain timed out.
+args="--source bag:/qlio/data/day02.bag --profile /qlio/config/mcd-livox.yaml --speed 0.2"
+args="$args --duration 1.5"
 vcan_daemons() {
   candump -L vcan0 >/tmp/candump.log & dump=$!
-  # Half speed: the VM emulates the CPU in software, several times slower than the machine.
-  args="--source bag:/qlio/data/day02.bag --profile /qlio/config/mcd-livox.yaml --speed 0.5"
-  qlio-host --link can:vcan0@fd $args --out /tmp/host >/tmp/host.log 2>&1 & host=$!
+  qlio-host --link can:vcan0@fd --isotp kernel $args --out /tmp/host >/tmp/host.log 2>&1 & host=$!
   sleep 1
   qlio-coprocessor --link can:vcan0@fd $args --out /tmp/cop >/tmp/cop.log 2>&1; rc=$?
   wait $host; hrc=$?
@@ -171,10 +194,39 @@ vcan_daemons() {
   cat /tmp/cop.log /tmp/host.log
   echo "candump: $(grep -c ' 7E0##' /tmp/candump.log) frames 7E0, $(grep -c ' 7E8##' /tmp/candump.log) frames 7E8"
   [ $rc = 0 ] && [ $hrc = 0 ] && grep -q ' 7E0##' /tmp/candump.log && grep -q ' 7E8##' /tmp/candump.log &&
-    grep -q "fused" /tmp/cop.log
+    grep -q "fused" /tmp/cop.log && all_scans_answered /tmp/cop
+}
+# The two-process HIL run through the link emulator: co-processor on vcan0, host on vcan1,
+# qlio-link bridging them as one CAN FD 1M/5M bus with a capture; candump on vcan1.
+bridge_daemons() {
+  rm -f /tmp/bridge.ready
+  qlio-link --link canfd:1M/5M --bridge vcan0,vcan1 --capture /tmp/bridge.pcap \
+    --candump /tmp/bridge.log --report /tmp/bridge.json --ready-file /tmp/bridge.ready \
+    >/tmp/link.log 2>&1 & link=$!
+  for i in $(seq 50); do [ -f /tmp/bridge.ready ] && break; sleep 0.1; done
+  candump -L vcan1 >/tmp/candump1.log & dump=$!
+  qlio-host --link can:vcan1@fd $args --out /tmp/bhost >/tmp/bhost.log 2>&1 & host=$!
+  sleep 1
+  qlio-coprocessor --link can:vcan0@fd $args --out /tmp/bcop >/tmp/bcop.log 2>&1; rc=$?
+  wait $host; hrc=$?
+  sleep 0.2; kill $dump; kill -INT $link; wait $link; lrc=$?
+  cat /tmp/link.log /tmp/bcop.log /tmp/bhost.log /tmp/bridge.json
+  cop_frames=$(json_number /tmp/bcop/coprocessor_report.json frames_sent)
+  host_frames=$(json_number /tmp/bhost/host_report.json frames_sent)
+  bridged=$(json_number /tmp/bridge.json frames)
+  logged=$(wc -l </tmp/bridge.log); fd=$(grep -c '##' /tmp/bridge.log)
+  pcap_bytes=$(stat -c %s /tmp/bridge.pcap)
+  pcap_expected=$((24 + fd * 88 + (logged - fd) * 32))
+  seen0=$(grep -c ' 7E0##' /tmp/candump1.log); seen8=$(grep -c ' 7E8##' /tmp/candump1.log)
+  echo "CHECK INFO frames sent: co-processor $cop_frames host $host_frames; bridge $bridged, candump log $logged, pcap $pcap_bytes bytes (expected $pcap_expected); candump vcan1: $seen0 frames 7E0, $seen8 frames 7E8"
+  [ $rc = 0 ] && [ $hrc = 0 ] && [ $lrc = 0 ] && all_scans_answered /tmp/bcop &&
+    [ "$bridged" = $((cop_frames + host_frames)) ] && [ "$logged" = "$bridged" ] &&
+    [ "$pcap_bytes" = "$pcap_expected" ] && [ "$seen0" = "$cop_frames" ] &&
+    [ "$seen8" = "$host_frames" ] && grep -q '"frames_rejected": \[0, 0\]' /tmp/bridge.json
 }
 if [ -x /qlio/qlio-host ] && [ -f /qlio/data/day02.bag ]; then
   check daemons_over_vcan_with_candump vcan_daemons
+  [ -x /qlio/qlio-link ] && check hil_bridge_vcan0_vcan1_with_capture bridge_daemons
 fi
 echo "QLIO-VCAN-FAILURES $failures"
 CHECKS
@@ -202,7 +254,7 @@ chmod +x "$rootfs/init"
 echo "vcan-qemu: kernel $kver, initramfs $(du -h "$work/initramfs.gz" | cut -f1); booting"
 log="$work/console.log"
 start=$(date +%s.%N)
-timeout "${QLIO_VCAN_TIMEOUT_S:-900}" qemu-system-x86_64 -m 1024 -smp 1 -nographic -no-reboot \
+timeout "${QLIO_VCAN_TIMEOUT_S:-900}" qemu-system-x86_64 -m 1024 -smp "${QLIO_VCAN_SMP:-2}" -nographic -no-reboot \
   -kernel "$kernel" -initrd "$work/initramfs.gz" \
   -append "console=ttyS0 quiet panic=-1 rdinit=/init" >"$log" 2>&1 || true
 elapsed=$(echo "$(date +%s.%N) - $start" | bc 2>/dev/null || echo "?")
