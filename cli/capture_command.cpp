@@ -1,5 +1,5 @@
-// qlio capture analyze FILE [--link SPEC] [--json] [--csv FILE] [--scans]
-// qlio capture compare A B [--link-a SPEC] [--link-b SPEC] [--json]
+// qlio capture analyze FILE [--link SPEC] [--json] [--csv FILE] [--scans] [--plots DIR]
+// qlio capture compare A B [--link-a SPEC] [--link-b SPEC] [--json] [--plots DIR]
 
 #include "cli/capture_command.hpp"
 
@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "captures/capture_report.hpp"
+#include "cli/capture_plots.hpp"
 #include "cli/commands.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
@@ -59,18 +60,19 @@ captures::CaptureAnalysis analyze_capture_file(const fs::path& capture, const st
 namespace {
 
 struct AnalyzeOptions {
-  std::string file, link, csv;
+  std::string file, link, csv, plots;
   bool json = false, scans = false;
 };
 
 struct CompareOptions {
-  std::string a, b, link_a, link_b;
+  std::string a, b, link_a, link_b, plots;
   bool json = false;
 };
 
 void run_analyze(const AnalyzeOptions& o) {
   const captures::CaptureAnalysis analysis = analyze_capture_file(o.file, o.link);
   if (!o.csv.empty()) open_output(o.csv) << captures::format_scan_csv(analysis);
+  if (!o.plots.empty()) write_capture_plots(analysis, o.plots);
   if (o.json) {
     std::cout << captures::to_json(analysis).dump(2) << "\n";
     return;
@@ -83,6 +85,11 @@ void run_compare(const CompareOptions& o) {
   const captures::CaptureAnalysis a = analyze_capture_file(o.a, o.link_a);
   const captures::CaptureAnalysis b = analyze_capture_file(o.b, o.link_b);
   const captures::CaptureComparison c = captures::compare(a, b);
+  if (!o.plots.empty()) {
+    render_figures({compare_figure(c, fs::path(o.a).filename().string() + " (" + a.link + ")",
+                                   fs::path(o.b).filename().string() + " (" + b.link + ")", {})},
+                   o.plots);
+  }
   if (o.json) {
     std::cout << captures::to_json(c).dump(2) << "\n";
     return;
@@ -108,6 +115,9 @@ void add_capture_command(CLI::App& app) {
   a->add_flag("--json", analyze->json, "print the whole analysis as JSON");
   a->add_option("--csv", analyze->csv, "write the per-scan rows as CSV to this file");
   a->add_flag("--scans", analyze->scans, "print the per-scan table after the summary");
+  a->add_option("--plots", analyze->plots,
+                "draw PNGs into this directory (gnuplot): bits per scan, utilization, latency "
+                "histogram, measurements per rQ bucket; .dat and .gp kept next to them");
   a->callback([analyze] { run_analyze(*analyze); });
 
   auto compare = std::make_shared<CompareOptions>();
@@ -117,6 +127,9 @@ void add_capture_command(CLI::App& app) {
   c->add_option("--link-a", compare->link_a, "link spec of A (default: its report.json)");
   c->add_option("--link-b", compare->link_b, "link spec of B (default: its report.json)");
   c->add_flag("--json", compare->json, "print the comparison as JSON");
+  c->add_option("--plots", compare->plots,
+                "draw the bits per scan of A and B into this directory "
+                "(compare_bits_per_frame.png, gnuplot)");
   c->callback([compare] { run_compare(*compare); });
 }
 

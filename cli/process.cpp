@@ -88,20 +88,35 @@ void ChildProcess::signal(int signal_number) {
 
 bool ChildProcess::running() { return !wait_for(std::chrono::milliseconds(0)).has_value(); }
 
+std::vector<std::filesystem::path> path_directories() {
+  std::vector<std::filesystem::path> dirs;
+  if (const char* path = std::getenv("PATH")) {
+    std::string_view rest(path);
+    while (!rest.empty()) {
+      const auto colon = rest.find(':');
+      dirs.emplace_back(std::string(rest.substr(0, colon)));
+      rest = colon == std::string_view::npos ? std::string_view{} : rest.substr(colon + 1);
+    }
+  }
+  return dirs;
+}
+
+std::optional<std::string> find_on_path(const std::string& name) {
+  for (const auto& dir : path_directories()) {
+    const auto candidate = dir / name;
+    if (::access(candidate.c_str(), X_OK) == 0) return candidate.string();
+  }
+  return std::nullopt;
+}
+
 std::string find_tool(const std::string& name, const std::string& build_folder) {
   std::vector<std::filesystem::path> candidates;
   if (const char* dir = std::getenv("QLIO_BIN_DIR")) candidates.emplace_back(dir);
   const auto self_dir = std::filesystem::path(this_executable()).parent_path();
   candidates.push_back(self_dir.parent_path() / build_folder);  // build tree: <build>/cli/qlio
   candidates.push_back(self_dir);                               // installed side by side
-  if (const char* path = std::getenv("PATH")) {
-    std::string_view rest(path);
-    while (!rest.empty()) {
-      const auto colon = rest.find(':');
-      candidates.emplace_back(std::string(rest.substr(0, colon)));
-      rest = colon == std::string_view::npos ? std::string_view{} : rest.substr(colon + 1);
-    }
-  }
+  const auto path = path_directories();
+  candidates.insert(candidates.end(), path.begin(), path.end());
   std::string tried;
   for (const auto& dir : candidates) {
     const auto candidate = dir / name;

@@ -44,6 +44,11 @@ class ChildProcess {
   std::optional<int> exit_code_;
 };
 
+/// The directories of $PATH, in order.
+std::vector<std::filesystem::path> path_directories();
+/// The first executable `name` in $PATH, nullopt if none.
+std::optional<std::string> find_on_path(const std::string& name);
+
 /// A sibling program of this executable: QLIO_BIN_DIR/name, then the build tree's
 /// <build>/<folder>/name next to <build>/cli/qlio, then this executable's directory, then PATH.
 /// Throws common::InputError naming the places looked in.

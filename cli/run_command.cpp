@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/run_report.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
 #include "dataset/bag_source.hpp"
@@ -167,15 +168,7 @@ nlohmann::json summary_json(const RunOptions& o, const Input& input,
   };
 }
 
-void run(const RunOptions& o) {
-  if (o.hil) {
-    run_hil(o);
-    return;
-  }
-  if (o.mode != "central" || !o.link.empty()) {
-    run_linked(o);
-    return;
-  }
+void run_central(const RunOptions& o) {
   pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
   if (o.threads > 0) profile.central.association.threads = o.threads;
   if (!o.gt_path.empty() && o.source.rfind("sim:", 0) == 0) {
@@ -224,6 +217,21 @@ void run(const RunOptions& o) {
   if (result.diverged) {
     throw common::InputError(fmt::format("the estimate diverged after {} scans (outputs in {})",
                                          result.reports.size(), out.string()));
+  }
+}
+
+void run(const RunOptions& o) {
+  if (!o.report_dir.empty()) make_output_dir(o.report_dir);  // fails before a long run, not after
+  if (o.hil) {
+    run_hil(o);
+  } else if (o.mode != "central" || !o.link.empty()) {
+    run_linked(o);
+  } else {
+    run_central(o);
+  }
+  if (!o.report_dir.empty()) {
+    const auto report = write_run_report(o);
+    if (!o.json) std::cout << fmt::format("  report         {}\n", report.string());
   }
 }
 
@@ -307,6 +315,10 @@ void add_run_command(CLI::App& app) {
   cmd->add_option("--gt", opts->gt_path, "bag: ground truth (TUM or MCD pose_inW.csv) for ATE");
   cmd->add_option("--threads", opts->threads, "Association threads (0: the profile's)")
       ->check(CLI::Range(0, 256));
+  cmd->add_option("--report", opts->report_dir,
+                  "Write a Markdown run report into DIR (report.md): the ATE table, the "
+                  "trajectory plot (PNG, gnuplot) and, with --hil, the capture's analysis and "
+                  "figures");
   cmd->add_flag("--json", opts->json, "Print the summary as JSON");
   cmd->add_flag("--quiet", opts->quiet, "No progress lines on stderr");
   cmd->callback([opts] { run(*opts); });

@@ -230,6 +230,7 @@ void run_hil(const RunOptions& options) {
       {"mode", o.mode},
       {"profile", o.profile},
       {"bag", data.bag},
+      {"ground_truth", data.ground_truth},
       {"capture", link.capture.string()},
       {"scans_replayed", cop["scans_replayed"]},
       {"scans_fused", cop["scans_fused"]},

@@ -47,6 +47,7 @@ struct RunOptions {
   int refine_iterations = -1;  ///< co-processor re-association steps (split modes); -1: profile's
   bool hil = false;            ///< three processes over the link emulator (run_hil)
   bool zero_compute = false;   ///< link time only: compute is instantaneous in virtual time
+  std::string report_dir;      ///< --report: DIR/report.md and its figures (run_report.hpp)
 };
 
 /// The sensor stream and, for simulations, its ground truth.

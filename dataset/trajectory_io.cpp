@@ -208,12 +208,6 @@ TrajectoryFormat detect_format(const DataLineReader& reader) {
                   kTumColumns, kTumColumnNames, kMcdColumns, kMcdHeader, columns));
 }
 
-std::string format_stamp(common::Stamp stamp) {
-  const uint64_t abs_ns = stamp.ns < 0 ? 0 - static_cast<uint64_t>(stamp.ns)  // wraps exactly
-                                       : static_cast<uint64_t>(stamp.ns);
-  return fmt::format("{}{}.{:09}", stamp.ns < 0 ? "-" : "", abs_ns / kNsPerSec, abs_ns % kNsPerSec);
-}
-
 void append_pose(const DataLineReader& reader, const common::StampedPose& pose,
                  common::Trajectory& trajectory) {
   if (!trajectory.empty() && pose.stamp == trajectory.back().stamp) {
@@ -304,6 +298,12 @@ void write_mcd_csv(const std::filesystem::path& path, const common::Trajectory& 
     return fmt::format("{},{},{}", index, format_stamp(pose.stamp),
                        format_pose_values(pose.T_world_body, ","));
   });
+}
+
+std::string format_stamp(common::Stamp stamp) {
+  const uint64_t abs_ns = stamp.ns < 0 ? 0 - static_cast<uint64_t>(stamp.ns)  // wraps exactly
+                                       : static_cast<uint64_t>(stamp.ns);
+  return fmt::format("{}{}.{:09}", stamp.ns < 0 ? "-" : "", abs_ns / kNsPerSec, abs_ns % kNsPerSec);
 }
 
 }  // namespace qlio::dataset

@@ -1,6 +1,7 @@
 #pragma once
 
 #include <filesystem>
+#include <string>
 #include <string_view>
 
 #include "common/geometry.hpp"
@@ -29,6 +30,9 @@ common::Trajectory read_mcd_csv(const std::filesystem::path& path);
 /// Reads either format, told apart by the first data line: 8 columns is TUM, 9 columns (or the
 /// MCD header) is MCD csv; anything else is an error.
 common::Trajectory read_trajectory(const std::filesystem::path& path);
+
+/// A stamp as seconds with 9 decimals, exact to the nanosecond ("1644822000.100000000").
+std::string format_stamp(common::Stamp stamp);
 
 /// Writes a TUM file: t with 9 decimals, the rest with round-trip precision, qw >= 0.
 void write_tum(const std::filesystem::path& path, const common::Trajectory& trajectory);
