@@ -35,7 +35,8 @@ struct HilLink {
   fs::path slave_socket;
 };
 
-HilLink hil_link(const std::string& spec, const fs::path& dir) {
+HilLink hil_link(const RunOptions& o, const fs::path& dir) {
+  const std::string& spec = o.link;
   const sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
   HilLink h;
   h.emulator_args = {"--link",       spec,
@@ -48,8 +49,17 @@ HilLink hil_link(const std::string& spec, const fs::path& dir) {
     h.emulator_args.insert(h.emulator_args.end(),
                            {"--socket", socket, "--capture", h.capture.string(), "--candump",
                             (dir / "capture.log").string()});
+    // The bus model's impairments and background traffic, as the virtual-time run gets them.
+    if (o.impair != "none") h.emulator_args.insert(h.emulator_args.end(), {"--impair", o.impair});
+    if (o.background != "none") {
+      h.emulator_args.insert(h.emulator_args.end(), {"--background", o.background});
+    }
     h.coprocessor_link = h.host_link = "canbus:" + socket + suffix;
     return h;
+  }
+  if (o.impair != "none" || o.background != "none") {
+    throw common::InputError(fmt::format(
+        "--hil --link '{}': --impair and --background are modelled on CAN links only", spec));
   }
   if (link.kind == sim_link::LinkKind::kUart) {
     const std::string baud = fmt::format("{:.0f}", link.bitrate_bps);
@@ -217,7 +227,7 @@ void run_hil(const RunOptions& options) {
   if (o.mode == "central") o.mode = "qlio";
   if (o.link.empty()) o.link = "canfd:1M/5M";
   const fs::path dir = make_output_dir(o.out_dir);
-  const HilLink link = hil_link(o.link, fs::absolute(dir));
+  const HilLink link = hil_link(o, fs::absolute(dir));
   const HilData data = hil_data(o, fs::absolute(dir));
   const auto start = std::chrono::steady_clock::now();
   run_processes(o, link, data, fs::absolute(dir));

@@ -101,7 +101,10 @@ void hil_section(std::ostream& md, const RunReportContent& c) {
   if (link.contains("utilization") && link["utilization"].is_number()) {
     utilization_percent["u"] = 100.0 * link["utilization"].get<double>();
   }
-  table_row(md, {"link utilization [%] (link emulator)", fixed(utilization_percent, "u", 2), ""});
+  // The emulator's busy time over its whole life (start-up and drain included); the capture
+  // analysis below divides by the first to the last frame, so it reads higher.
+  table_row(md, {"link utilization [%] (link emulator, over its whole run)",
+                 fixed(utilization_percent, "u", 2), ""});
   table_row(md, {"bits per frame (link emulator)", fixed(link, "bits_per_frame", 1), ""});
   md << "\n";
 }

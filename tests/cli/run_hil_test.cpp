@@ -1,16 +1,19 @@
 // `qlio run --hil` end to end: the emulator and both daemons as processes over each link kind,
 // against the same configuration in virtual time (the oracle the issue names: ATE within 5%).
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cctype>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 
 #include "link/capture.hpp"
 #include "tests/cli/capture_check.hpp"
 #include "tests/cli/cli_test_util.hpp"
+#include "tests/cli/plot_test_util.hpp"
 
 namespace qlio::test {
 namespace {
@@ -41,10 +44,10 @@ TEST_P(RunHil, MatchesTheVirtualTimeRunAndCapturesTheLink) {
   TempDir dir;
   const auto out = dir.path() / "hil";
   const std::string link = GetParam();
-  const CliRun run = run_qlio({"run", "--hil", "--link", link, "--source",
-                               "bag:" + (data_->path() / "day02.bag").string(), "--gt",
-                               (data_->path() / "groundtruth.tum").string(), "--profile",
-                               "mcd-livox", "--duration", "5", "--out", out.string()});
+  const CliRun run = run_qlio(
+      {"run", "--hil", "--link", link, "--source", "bag:" + (data_->path() / "day02.bag").string(),
+       "--gt", (data_->path() / "groundtruth.tum").string(), "--profile", "mcd-livox", "--duration",
+       "5", "--out", out.string(), "--report", (dir.path() / "report").string()});
   ASSERT_EQ(run.code, 0) << run.err << run.out;
   EXPECT_NE(run.out.find("scans fused"), std::string::npos) << run.out;
   const nlohmann::json report = read_json(out / "report.json");
@@ -78,6 +81,28 @@ TEST_P(RunHil, MatchesTheVirtualTimeRunAndCapturesTheLink) {
   }
   // qlio capture analyze counts what each sender counted, to the bit.
   expect_capture_matches_senders(report);
+  // The run report gathers the ATE table, the trajectory and the capture figures; its figures
+  // are the report.json's and the analysis's.
+  const std::filesystem::path report_dir = dir.path() / "report";
+  std::ifstream md_in(report_dir / "report.md");
+  const std::string md((std::istreambuf_iterator<char>(md_in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(md.find("## Accuracy"), std::string::npos) << md;
+  EXPECT_NE(md.find("HIL (real time)"), std::string::npos) << md;
+  EXPECT_NE(md.find("## Capture"), std::string::npos) << md;
+  EXPECT_NE(md.find(capture.string()), std::string::npos) << md;
+  EXPECT_NE(
+      md.find(fmt::format("| scans replayed / fused | {} / {} |",
+                          report["scans_replayed"].get<int>(), report["scans_fused"].get<int>())),
+      std::string::npos)
+      << md;
+  if (have_gnuplot()) {
+    for (const char* png :
+         {"trajectory.png", "capture/bits_per_frame.png", "capture/utilization.png",
+          "capture/latency.png", "capture/buckets.png"}) {
+      EXPECT_NE(md.find(std::string("(") + png + ")"), std::string::npos) << png;
+      EXPECT_TRUE(png_size(report_dir / png).has_value()) << png;
+    }
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Links, RunHil,
