@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <map>
 #include <string>
 #include <vector>
@@ -263,6 +264,28 @@ TEST(DissectorIsoTp, ReassembledMessagesShowTheirFields) {
   const std::vector<Record> records =
       dissect(scratch, path, kFields, std::string(test::kTsharkPlainCan) + " " + kIsoTpArgs);
   expect_conversation(records, false);
+}
+
+TEST(DissectorIsoTp, VerboseTreeShowsTypeScanKeysAndMemberCounts) {
+  SKIP_WITHOUT_TSHARK();
+  ScratchDir scratch;
+  const std::string path = write_isotp_capture(scratch);
+  const std::string config = scratch.file("wireshark-config");
+  std::filesystem::create_directories(config);
+  const test::CommandResult result = test::run_command(
+      "WIRESHARK_CONFIG_DIR=" + config + " " + test::kTshark + " -r " + path +
+          " -X lua_script:" + lua_script() + " " + test::kTsharkPlainCan + " " + kIsoTpArgs + " -V",
+      scratch);
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const std::string& tree = result.out;
+  // The MEASUREMENTS message of the conversation: scan 7, the worked example's two groups.
+  for (const char* line :
+       {"QLIO co-processor/host protocol", "Type: MEASUREMENTS (4)", "Scan id: 7",
+        "Group count G: 2", "Group 0: key 0x2D, 2 members", "Group 1: key 0x7, 1 members",
+        "Key: 0x0000002d", "Members: 2", "Key: 0x00000007", "Members: 1", "Measurements: 3",
+        "Type: POSE_RESPONSE (3)", "Type: STATE_UPDATE (5)"}) {
+    EXPECT_NE(tree.find(line), std::string::npos) << "missing '" << line << "' in\n" << tree;
+  }
 }
 
 TEST(DissectorIsoTp, ShowsMeasurementMembersWhenAsked) {
