@@ -139,6 +139,7 @@ void run_processes(const RunOptions& o, const HilLink& link, const HilData& data
                    const fs::path& dir) {
   std::optional<ChildProcess> emulator;
   if (!link.emulator_args.empty()) {
+    fs::remove(dir / "link.ready");  // a previous run's
     emulator.emplace(find_tool("qlio-link", "link"), link.emulator_args, dir / "link.log");
     wait_for_file(*emulator, dir / "link.ready");
   }
@@ -153,8 +154,12 @@ void run_processes(const RunOptions& o, const HilLink& link, const HilData& data
   const auto cop_args = daemon_args(link.coprocessor_link, (dir / "coprocessor").string());
   std::optional<ChildProcess> host, coprocessor;
   if (link.slave_socket.empty()) {
+    // The host's link is open before the co-processor's first HANDSHAKE (which is repeated
+    // until acknowledged anyway).
+    fs::remove(dir / "host.ready");  // a previous run's
+    host_args.insert(host_args.end(), {"--ready-file", (dir / "host.ready").string()});
     host.emplace(find_tool("qlio-host", "daemons"), host_args, dir / "host.log");
-    std::this_thread::sleep_for(300ms);  // the host listens before the co-processor's handshake
+    wait_for_file(*host, dir / "host.ready");
     coprocessor.emplace(find_tool("qlio-coprocessor", "daemons"), cop_args,
                         dir / "coprocessor.log");
   } else {

@@ -29,6 +29,7 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
           {"transport", r.transport_name},
           {"scans_replayed", r.scans_replayed},
           {"scans_before_link", r.scans_before_link},
+          {"handshakes_sent", r.handshakes_sent},
           {"scans_fused", r.scans_fused},
           {"latency", to_json(r.latency)},
           {"transport_stats", to_json(r.transport)},
@@ -48,16 +49,19 @@ CoprocessorDaemon::CoprocessorDaemon(boost::asio::io_context& io, link::Transpor
       node_(config_.node,
             [this] { return std::chrono::duration<double>(SteadyClock::now() - epoch_).count(); }),
       replay_(io, source, ReplayKind::kLidar, config_.replay),
+      handshake_timer_(io),
       ping_timer_(io) {}
 
 void CoprocessorDaemon::start(DoneHandler on_done) {
   on_done_ = std::move(on_done);
   link_.receive([this](const link::Bytes& bytes) { on_message(bytes); }, [this] { finish(false); });
+  ++handshakes_sent_;
   link_.send(node_.handshake(), [this](std::error_code ec) {
     if (ec) {
       finish(false);
       return;
     }
+    retry_handshake();
     replay_.start(
         SteadyClock::now(),
         [this](const common::SensorEvent& event, SteadyClock::time_point due) {
@@ -137,6 +141,18 @@ void CoprocessorDaemon::collect_reports() {
   for (auto& r : node_.take_reports()) scans_[r.scan_id].node = r;
 }
 
+void CoprocessorDaemon::retry_handshake() {
+  if (config_.handshake_retry_s <= 0.0) return;
+  handshake_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
+      std::chrono::duration<double>(config_.handshake_retry_s)));
+  handshake_timer_.async_wait([this](const boost::system::error_code& ec) {
+    if (ec || finished_ || node_.linked()) return;
+    ++handshakes_sent_;
+    link_.send(node_.handshake());
+    retry_handshake();
+  });
+}
+
 void CoprocessorDaemon::send_ping() {
   if (finished_ || replay_.done()) return;
   ping_sent_s_ = replay_.replay_time_s(SteadyClock::now());
@@ -173,6 +189,7 @@ void CoprocessorDaemon::finish(bool timed_out) {
   finished_ = true;
   timed_out_ = timed_out;
   replay_.stop();
+  handshake_timer_.cancel();
   ping_timer_.cancel();
   collect_reports();
   // Nothing the node would still send matters now (the last STATE_UPDATE is in, or we give up).
@@ -184,6 +201,7 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   CoprocessorDaemonReport r;
   r.scans_replayed = scans_replayed_;
   r.scans_before_link = node_.scans_before_link();
+  r.handshakes_sent = handshakes_sent_;
   r.scans_fused = scans_fused_;
   r.transport = link_.transport().stats();
   r.transport_name = link_.transport().describe();

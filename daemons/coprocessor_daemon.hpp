@@ -38,6 +38,9 @@ struct CoprocessorDaemonConfig {
   /// Clock-offset pings (HEARTBEAT ping-pong) while the data runs: the first kPingBurst back to
   /// back once the link is up, then one every ping_period_s [s]; 0: none.
   double ping_period_s = 0.5;
+  /// The HANDSHAKE is sent again this often until the host acknowledged it (a host that came up
+  /// after the first one, or a lost frame) [s]; 0: once.
+  double handshake_retry_s = 0.5;
 };
 
 /// One scan as the daemon saw it.
@@ -52,6 +55,7 @@ struct CoprocessorDaemonScan {
 struct CoprocessorDaemonReport {
   std::size_t scans_replayed = 0;
   int64_t scans_before_link = 0;
+  uint64_t handshakes_sent = 0;  ///< the first and its retries until the host acknowledged
   std::size_t scans_fused = 0;
   LatencySummary latency;
   link::TransportStats transport;
@@ -94,6 +98,7 @@ class CoprocessorDaemon {
   void feed(const common::LidarScan& scan, SteadyClock::time_point due);
   void feed_held();
   void collect_reports();
+  void retry_handshake();
   void send_ping();
   void on_pong(double t_remote_s, SteadyClock::time_point now);
   void check_done();
@@ -115,6 +120,8 @@ class CoprocessorDaemon {
   std::vector<HeldScan> held_;
   std::map<uint32_t, CoprocessorDaemonScan> scans_;
   static constexpr std::size_t kPingBurst = 8;
+  boost::asio::steady_timer handshake_timer_;
+  uint64_t handshakes_sent_ = 0;
   boost::asio::steady_timer ping_timer_;
   ClockOffsetEstimator clock_;
   std::optional<double> ping_sent_s_;  ///< our replay clock when the outstanding ping left

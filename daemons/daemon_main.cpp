@@ -38,6 +38,14 @@ std::vector<std::filesystem::path> split_paths(std::string_view list) {
   return paths;
 }
 
+/// Tells a waiting script that the link is open (the content: the transport's description).
+void write_ready_file(const std::string& path, const std::string& description) {
+  if (path.empty()) return;
+  std::ofstream out(path);
+  out << description << "\n";
+  if (!out) throw common::InputError(fmt::format("--ready-file '{}': cannot write it", path));
+}
+
 ReplayConfig replay_config(const DaemonOptions& o) {
   if (o.speed <= 0.0) throw common::InputError(fmt::format("--speed {}: must be > 0", o.speed));
   ReplayConfig replay;
@@ -247,6 +255,7 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   auto source = open_source(o.source, profile, o.duration_s);
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture, o.isotp);
+  write_ready_file(o.ready_file, transport->describe());
   CoprocessorDaemon daemon(io, *transport, *source, config);
   run_until_done(io, daemon);
   const CoprocessorDaemonReport report = daemon.report();
@@ -270,6 +279,7 @@ int run_host_daemon(const DaemonOptions& o) {
   auto source = open_source(o.source, profile, o.duration_s);
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture, o.isotp);
+  write_ready_file(o.ready_file, transport->describe());
   HostDaemon daemon(io, *transport, *source, config);
   run_until_done(io, daemon);
   const HostDaemonReport report = daemon.report();

@@ -28,6 +28,7 @@ struct DaemonOptions {
   double duration_s = 0.0;  ///< data seconds to replay; 0: all (sim: 60 s)
   double speed = 1.0;
   double ping_period_s = 0.5;  ///< co-processor: clock-offset pings (0: none)
+  std::string ready_file;      ///< written once the link is open (for scripts and qlio run --hil)
   std::string role;     ///< spi: master or slave; empty: the host masters, the co-processor slaves
   std::string capture;  ///< spi: pcapng of every transfer (LINKTYPE_USER1, docs/captures.md)
   std::string isotp = "qlio";  ///< can: the ISO-TP: qlio (the project's) or kernel (can-isotp)

@@ -22,8 +22,11 @@ echo "== qlio run --mode central --source bag:$out/day02.bag --gt $out/pose_inW.
   --gt "$out/pose_inW.csv" --out "$out/central"
 echo "== qlio eval --gt $out/pose_inW.csv --est $out/central/trajectory.tum"
 "$qlio" eval --gt "$out/pose_inW.csv" --est "$out/central/trajectory.tum"
-echo "== qlio run --hil --link canfd:1M/5M --source bag:$out/day02.bag --duration 20 --out $out/hil"
+echo "== qlio run --hil --link canfd:1M/5M --source bag:$out/day02.bag --duration 20 --out $out/hil --report $out/report"
 # The main job: qlio-link (a CAN FD 1M/5M bus), qlio-host and qlio-coprocessor as three processes
 # replaying the bag in real time, then the same configuration in virtual time for comparison.
+# The run report (ATE table, trajectory plot, the capture's figures) goes to $out/report.
 "$qlio" run --hil --link canfd:1M/5M --source "bag:$out/day02.bag" --profile mcd-ouster \
-  --gt "$out/pose_inW.csv" --duration 20 --out "$out/hil"
+  --gt "$out/pose_inW.csv" --duration 20 --out "$out/hil" --report "$out/report"
+echo "== qlio capture analyze $out/hil/capture.pcap (bits per LiDAR scan from the capture)"
+"$qlio" capture analyze "$out/hil/capture.pcap"

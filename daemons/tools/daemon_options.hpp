@@ -25,6 +25,7 @@ inline void add_daemon_options(CLI::App& app, DaemonOptions& o) {
   app.add_option("--duration", o.duration_s, "data seconds to replay (0: all)")
       ->check(CLI::NonNegativeNumber);
   app.add_option("--speed", o.speed, "replay speed factor")->check(CLI::PositiveNumber);
+  app.add_option("--ready-file", o.ready_file, "written once the link is open");
   app.add_option("--ping-period", o.ping_period_s,
                  "co-processor: seconds between clock-offset pings (0: none)")
       ->check(CLI::NonNegativeNumber)

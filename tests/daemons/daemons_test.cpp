@@ -126,7 +126,7 @@ struct DaemonResult {
 
 /// Both daemons on one io_context over the given ends, each reading its own copy of the bag.
 DaemonResult run_daemons(boost::asio::io_context& io, link::Transport& coprocessor_end,
-                         link::Transport& host_end) {
+                         link::Transport& host_end, double host_start_delay_s = 0.0) {
   const pipeline::LinkedRunConfig config = run_config();
   auto cop_source = open_bag();
   auto host_source = open_bag();
@@ -145,7 +145,9 @@ DaemonResult run_daemons(boost::asio::io_context& io, link::Transport& coprocess
   auto both_done = [&] {
     if (cop.finished() && host.finished()) guard.cancel();
   };
-  host.start(both_done);
+  boost::asio::steady_timer host_start(io, std::chrono::duration_cast<SteadyClock::duration>(
+                                               std::chrono::duration<double>(host_start_delay_s)));
+  host_start.async_wait([&](const boost::system::error_code&) { host.start(both_done); });
   cop.start(both_done);
   io.run();
   return {cop.report(), host.report()};
@@ -220,6 +222,21 @@ TEST(Daemons, LoopbackRunMatchesTheVirtualTimeRun) {
   auto [cop_end, host_end] = link::make_loopback_pair(io);
   const DaemonResult r = run_daemons(io, *cop_end, *host_end);
   expect_like_oracle(r, "loopback");
+}
+
+TEST(Daemons, HandshakeIsRepeatedUntilALateHostAnswers) {
+  // The host starts 1.2 s after the co-processor: HANDSHAKEs at 0, 0.5 and 1.0 s wait in the
+  // loopback queue; the host answers each (duplicates are harmless) and the scans held meanwhile
+  // are processed once the link is up.
+  boost::asio::io_context io;
+  auto [cop_end, host_end] = link::make_loopback_pair(io);
+  const DaemonResult r = run_daemons(io, *cop_end, *host_end, 1.2);
+  EXPECT_GE(r.coprocessor.handshakes_sent, 3u);
+  EXPECT_EQ(r.coprocessor.rejected_messages, 0);
+  EXPECT_EQ(r.host.rejected_messages, 0);
+  EXPECT_EQ(r.coprocessor.scans_fused, livox_bag().scans);
+  EXPECT_EQ(r.host.scans_fused, livox_bag().scans);
+  EXPECT_NEAR(ate_rmse_m(r.host.trajectory), ate_rmse_m(run_virtual_time(run_config())), 0.005);
 }
 
 TEST(Daemons, PtyUartRunMatchesTheVirtualTimeRunWithinLatency) {
