@@ -193,6 +193,9 @@ nlohmann::json virtual_time_run(const RunOptions& o, const HilData& data, const 
                                 out.string(), "--quiet"};
   if (!data.ground_truth.empty()) args.insert(args.end(), {"--gt", data.ground_truth});
   if (o.duration_s > 0) args.insert(args.end(), {"--limit", fmt::format("{}", o.duration_s)});
+  // The same bus model as qlio-link's: its impairments and background traffic too.
+  if (o.impair != "none") args.insert(args.end(), {"--impair", o.impair});
+  if (o.background != "none") args.insert(args.end(), {"--background", o.background});
   ChildProcess run(find_tool("qlio", "cli"), args, dir / "virtual.log");
   if (run.wait_for(std::chrono::minutes(30)).value_or(-1) != 0) {
     throw common::InputError(

@@ -8,7 +8,6 @@
 #include <cmath>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <string>
 #include <vector>
 
@@ -81,13 +80,16 @@ void expect_row_matches(const std::map<std::string, std::string>& row,
   }
 }
 
-/// The image links of a Markdown text.
+/// The image links of a Markdown text: the targets of `![caption](target)`. (Scanned by hand:
+/// std::regex trips GCC 12's -Wmaybe-uninitialized under the sanitizers.)
 std::vector<std::string> image_links(const std::string& md) {
   std::vector<std::string> links;
-  const std::regex image(R"(!\[[^\]]*\]\(([^)]+)\))");
-  for (auto it = std::sregex_iterator(md.begin(), md.end(), image); it != std::sregex_iterator();
-       ++it) {
-    links.push_back((*it)[1].str());
+  for (std::size_t at = md.find("!["); at != std::string::npos; at = md.find("![", at + 2)) {
+    const std::size_t close = md.find("](", at + 2);
+    if (close == std::string::npos || md.find('\n', at) < close) continue;
+    const std::size_t end = md.find(')', close + 2);
+    if (end == std::string::npos || end == close + 2) continue;
+    links.push_back(md.substr(close + 2, end - close - 2));
   }
   return links;
 }
