@@ -88,16 +88,7 @@ TEST(KernelIsoTpTransportTest, AnInvalidConfigIsRefusedBeforeAnySocket) {
 
 // ---- on vcan: the same frames as the project's ISO-TP ------------------------------------
 
-IsoTpConfig end_config(bool sender, bool fd) {
-  IsoTpConfig c;
-  c.tx_id = sender ? 0x7E0 : 0x7E8;
-  c.rx_id = sender ? 0x7E8 : 0x7E0;
-  c.fd = fd;
-  c.tx_dl = fd ? 64 : 8;
-  c.brs = fd;
-  c.padding = 0xCC;
-  return c;
-}
+IsoTpConfig end_config(bool sender, bool fd) { return test::daemon_isotp_config(sender, fd); }
 
 std::unique_ptr<Transport> open_end(boost::asio::io_context& io, bool kernel, bool sender,
                                     bool fd) {

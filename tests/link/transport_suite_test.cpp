@@ -56,13 +56,7 @@ std::string vcan_name() {
 
 /// The ISO-TP settings of one end (the daemons' ids, CAN FD with BRS, 0xCC padding).
 IsoTpConfig suite_isotp(bool a_end, bool fd) {
-  IsoTpConfig c;
-  c.tx_id = a_end ? 0x7E0 : 0x7E8;
-  c.rx_id = a_end ? 0x7E8 : 0x7E0;
-  c.fd = fd;
-  c.tx_dl = fd ? 64 : 8;
-  c.brs = fd;
-  c.padding = 0xCC;
+  IsoTpConfig c = test::daemon_isotp_config(a_end, fd);
   c.max_message_bytes = kSuiteMaxMessageBytes;
   return c;
 }

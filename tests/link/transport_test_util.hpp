@@ -9,9 +9,23 @@
 #include <system_error>
 #include <vector>
 
+#include "link/isotp.hpp"
 #include "link/transport.hpp"
 
 namespace qlio::link::test {
+
+/// The ISO-TP settings of one end as the daemons use them (daemons::isotp_config: ids 0x7E0 from
+/// the co-processor end, 0x7E8 from the other, CAN FD with BRS and tx_dl 64, 0xCC padding).
+inline IsoTpConfig daemon_isotp_config(bool coprocessor_end, bool fd) {
+  IsoTpConfig c;
+  c.tx_id = coprocessor_end ? 0x7E0 : 0x7E8;
+  c.rx_id = coprocessor_end ? 0x7E8 : 0x7E0;
+  c.fd = fd;
+  c.tx_dl = fd ? 64 : 8;
+  c.brs = fd;
+  c.padding = 0xCC;
+  return c;
+}
 
 /// Runs io until done() or the timeout; true if done.
 inline bool run_until(boost::asio::io_context& io, const std::function<bool()>& done,
