@@ -116,12 +116,6 @@ HilData hil_data(const RunOptions& o, const fs::path& dir) {
   return {bag.string(), (data / "groundtruth.tum").string()};
 }
 
-nlohmann::json read_json(const fs::path& path) {
-  std::ifstream in(path);
-  if (!in) throw common::InputError(fmt::format("missing {}", path.string()));
-  return nlohmann::json::parse(in, nullptr, true);
-}
-
 /// Waits for a file the child creates (a ready file, a socket).
 void wait_for_file(ChildProcess& child, const fs::path& path) {
   const auto deadline = std::chrono::steady_clock::now() + 15s;
@@ -201,7 +195,7 @@ nlohmann::json virtual_time_run(const RunOptions& o, const HilData& data, const 
     throw common::InputError(
         fmt::format("the virtual-time run failed (see {})", (dir / "virtual.log").string()));
   }
-  return read_json(out / "summary.json");
+  return read_json_file(out / "summary.json");
 }
 
 /// Link figures from the emulator's report: utilization and bits per frame on the wire.
@@ -241,8 +235,8 @@ void run_hil(const RunOptions& options) {
   run_processes(o, link, data, fs::absolute(dir));
   const double span_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const nlohmann::json cop = read_json(dir / "coprocessor" / "coprocessor_report.json");
-  const nlohmann::json host = read_json(dir / "host" / "host_report.json");
+  const nlohmann::json cop = read_json_file(dir / "coprocessor" / "coprocessor_report.json");
+  const nlohmann::json host = read_json_file(dir / "host" / "host_report.json");
   nlohmann::json report = {
       {"link", o.link},
       {"mode", o.mode},
@@ -256,7 +250,7 @@ void run_hil(const RunOptions& options) {
       {"coprocessor_transport", cop["transport_stats"]},
       {"host_transport", host["transport_stats"]},
       {"link_emulator", fs::exists(dir / "link_report.json")
-                            ? link_figures(read_json(dir / "link_report.json"), span_s)
+                            ? link_figures(read_json_file(dir / "link_report.json"), span_s)
                             : nlohmann::json::object()}};
 
   if (!data.ground_truth.empty()) {

@@ -137,16 +137,6 @@ void central_section(std::ostream& md, const nlohmann::json& r) {
   md << "\n";
 }
 
-nlohmann::json read_json(const fs::path& path) {
-  std::ifstream in(path);
-  if (!in) throw common::InputError(fmt::format("--report: missing {}", path.string()));
-  try {
-    return nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    throw common::InputError(fmt::format("--report: {}: {}", path.string(), e.what()));
-  }
-}
-
 /// The estimate in the ground truth's frame, aligned as the ATE aligns it.
 common::Trajectory aligned(const common::Trajectory& gt, const common::Trajectory& est) {
   const auto m = dataset::evaluate_trajectory(gt, est, dataset::MetricsConfig{});
@@ -220,13 +210,13 @@ fs::path write_run_report(const RunOptions& o) {
   };
   std::vector<Estimate> estimates;
   if (o.hil) {
-    c.run = read_json(out / "report.json");
+    c.run = read_json_file(out / "report.json");
     c.ground_truth = c.run.value("ground_truth", std::string());
     estimates = {
         {"HIL estimate", "trajectory_hil", out / "host" / "trajectory.tum"},
         {"virtual-time estimate", "trajectory_virtual", out / "virtual" / "trajectory.tum"}};
   } else {
-    c.run = read_json(out / "summary.json");
+    c.run = read_json_file(out / "summary.json");
     if (!o.gt_path.empty()) {
       c.ground_truth = o.gt_path;
     } else if (fs::exists(out / "groundtruth.tum")) {

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <iostream>
 
 #include "common/error.hpp"
@@ -132,6 +133,16 @@ std::ofstream open_output(const std::filesystem::path& path) {
   std::ofstream stream(path);
   if (!stream) throw common::InputError(fmt::format("cannot write {}", path.string()));
   return stream;
+}
+
+nlohmann::json read_json_file(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw common::InputError(fmt::format("missing {}", path.string()));
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    throw common::InputError(fmt::format("{}: {}", path.string(), e.what()));
+  }
 }
 
 double wall_seconds() {

@@ -35,8 +35,8 @@ struct RunOptions {
   bool json = false;
   bool quiet = false;
   // Linked runs (every mode but central without --link).
-  std::string link;  ///< empty: central runs in-process, the other modes over spi:10M
-  std::string impair = "none";      ///< CAN links: sim_link::parse_impairment_spec
+  std::string link;             ///< empty: central runs in-process, the other modes over spi:10M
+  std::string impair = "none";  ///< CAN links: sim_link::parse_impairment_spec
   std::string background = "none";  ///< CAN links: sim_link::parse_can_background_spec
   int l_p = 12, l_n = 3, l_z = 2;
   double r_thr_m = 0.0;  ///< 0: the profile's
@@ -83,6 +83,9 @@ nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Traject
 nlohmann::json final_state_json(const host::NavState& x);
 long peak_rss_kib();
 std::ofstream open_output(const std::filesystem::path& path);
+/// A JSON file a run wrote (summary.json, the daemons' reports); throws common::InputError
+/// naming the path when it is missing or not JSON.
+nlohmann::json read_json_file(const std::filesystem::path& path);
 /// The wall clock the cores' stage timers read [s].
 double wall_seconds();
 /// The output directory, created.
