@@ -11,129 +11,395 @@ End other(End end) { return end == End::kCoprocessor ? End::kHost : End::kCoproc
 
 namespace {
 
-bool is_can(LinkKind kind) { return kind == LinkKind::kCan || kind == LinkKind::kCanFd; }
+constexpr std::size_t kEnds = 2;
 
-/// Runs the bus until the frame `node` has queued (its only one) has crossed.
-CanTransmission run_until_sent(CanBusModel& bus, std::size_t node) {
-  while (true) {
-    const std::optional<double> next_s = bus.next_event_s();  // the frame is queued or on the wire
-    for (const CanTransmission& tx : bus.advance_to(*next_s)) {
-      if (tx.node == node) return tx;
-    }
-  }
+void consider(std::optional<double>& earliest, std::optional<double> t_s) {
+  if (t_s && (!earliest || *t_s < *earliest)) earliest = t_s;
+}
+
+void add(LinkStats& stats, const Delivery& d, double busy_s) {
+  stats.messages += 1;
+  stats.message_bytes += d.message_bytes;
+  stats.frames += d.frames;
+  stats.fc_frames += d.fc_frames;
+  stats.wire_bits += d.wire_bits;
+  stats.data_bytes += d.data_bytes;
+  stats.busy_s += busy_s;
+  stats.messages_lost += d.lost ? 1 : 0;
+  stats.error_frames += d.error_frames;
 }
 
 }  // namespace
 
 VirtualLink::VirtualLink(const LinkConfig& config) : config_(config) {
   validate(config_);
-  if (is_can(config_.kind)) bus_.emplace(can_bus_config(config_));
+  if (config_.kind == LinkKind::kCan || config_.kind == LinkKind::kCanFd) {
+    bus_.emplace(can_bus_config(config_));
+  }
 }
 
-void VirtualLink::send_can(End from, std::size_t message_bytes, double t_start_s,
-                           Delivery& delivery, double& busy_s) {
-  // Throws for 0 bytes before anything changes.
-  const IsoTpPlan plan = plan_isotp(message_bytes, effective_tx_dl(config_), config_.isotp.padding,
-                                    config_.isotp.block_size);
-  CanBusModel& bus = *bus_;
-  if (config_.can_background.empty()) {
-    // The bus is idle between messages: restart its clock at the message, so the times are the
-    // message-relative sums message_timing makes (exact for any t_start_s).
-    bus.advance_to(std::max(bus.now_s(), t_start_s - bus_origin_s_));
-    bus.reset_time_origin();
-    bus_origin_s_ = t_start_s;
-  }
-  const bool fd = config_.kind == LinkKind::kCanFd;
-  const std::size_t sender = index(from), receiver = index(other(from));
-  const bool from_coprocessor = from == End::kCoprocessor;
-  const std::uint32_t tx_id =
-      from_coprocessor ? config_.isotp.coprocessor_tx_id : config_.isotp.host_tx_id;
-  const std::uint32_t rx_id =
-      from_coprocessor ? config_.isotp.host_tx_id : config_.isotp.coprocessor_tx_id;
-
-  double t_submit_s = t_start_s - bus_origin_s_;
-  const IsoTpFrame* previous = nullptr;
-  CanTransmission last;
-  for (const IsoTpFrame& frame : plan.frames) {
-    const bool fc = frame.type == IsoTpFrameType::kFlowControl;
-    if (fc && !config_.isotp.fc_on_bus) continue;
-    if (fc && delivery.lost) break;  // the receiver dropped the message: no FC, the sender waits
-    if (previous != nullptr) {
-      const bool same_sender = (previous->type == IsoTpFrameType::kFlowControl) == fc;
-      // Its sender knows its own previous frame at the end, the other end's at the delivery.
-      t_submit_s = (same_sender ? last.t_end_s : last.t_deliver_s) +
-                   isotp_gap_s(config_, previous->type, frame.type);
-    }
-    CanBusFrame can;
-    can.id = fc ? rx_id : tx_id;
-    can.extended = config_.extended_id;
-    can.fd = fd;
-    can.brs = fd;
-    can.len = static_cast<std::uint8_t>(frame.frame_bytes);
-    const std::size_t node = fc ? receiver : sender;
-    bus.submit(node, can, t_submit_s);
-    last = run_until_sent(bus, node);
-    if (previous == nullptr) delivery.t_start_s = bus_origin_s_ + last.t_first_start_s;
-    previous = &frame;
-    (fc ? delivery.fc_frames : delivery.frames) += 1;
-    delivery.wire_bits += last.bits;
-    delivery.data_bytes += frame.frame_bytes;
-    delivery.error_frames += last.attempts - 1;
-    delivery.error_bits += last.error_bits;
-    busy_s += can_bus_frame_duration_s(bus.config(), can) + last.error_s;
-    if (last.lost) {
-      delivery.lost = true;
-      // A lost SF/FF or FC ends the message (no FC follows, or the sender waits for one); after
-      // a lost CF the sender goes on, the receiver drops the rest (sequence gap).
-      if (frame.type != IsoTpFrameType::kConsecutive) break;
-    }
-  }
-  delivery.t_delivered_s = bus_origin_s_ + last.t_deliver_s + config_.latency_s;
-  free_at_s_[medium_index(from)] = bus_origin_s_ + (last.t_end_s + config_.frame_gap_s);
-}
+bool VirtualLink::is_can() const { return bus_.has_value(); }
 
 bool VirtualLink::shared_medium() const {
   return config_.kind == LinkKind::kCan || config_.kind == LinkKind::kCanFd ||
          config_.kind == LinkKind::kSpi;
 }
 
-Delivery VirtualLink::send(End from, std::size_t message_bytes, double t_ready_s) {
+// ---- submissions and events -------------------------------------------------------------------
+
+void VirtualLink::submit(End from, std::size_t message_bytes, double t_ready_s, std::uint64_t tag) {
   if (!(t_ready_s >= 0.0) || !std::isfinite(t_ready_s)) {
-    throw std::invalid_argument("VirtualLink::send: t_ready_s " + std::to_string(t_ready_s) +
+    throw std::invalid_argument("VirtualLink::submit: t_ready_s " + std::to_string(t_ready_s) +
                                 " is not a finite time >= 0");
   }
-  double& free_at_s = free_at_s_[medium_index(from)];
+  if (t_ready_s < now_s_) {
+    throw std::invalid_argument("VirtualLink::submit: t_ready_s " + std::to_string(t_ready_s) +
+                                " s is before the link's current time " + std::to_string(now_s_) +
+                                " s");
+  }
+  if (is_can()) {  // throws for 0 bytes before anything changes
+    plan_isotp(message_bytes, effective_tx_dl(config_), config_.isotp.padding,
+               config_.isotp.block_size);
+  }
+  std::deque<Message>& queue = queued_[index(from)];
+  // Ready-time order; a later submission with the same ready time goes after.
+  const auto it =
+      std::upper_bound(queue.begin(), queue.end(), t_ready_s,
+                       [](double t_s, const Message& queued) { return t_s < queued.t_ready_s; });
+  queue.insert(it, Message{from, message_bytes, t_ready_s, tag, next_seq_++});
+}
+
+bool VirtualLink::idle() const {
+  for (std::size_t end = 0; end < kEnds; ++end) {
+    if (!queued_[end].empty() || flows_[end] || spi_[end]) return false;
+  }
+  return completed_.empty();
+}
+
+std::optional<double> VirtualLink::next_event_s() const {
+  std::optional<double> earliest = next_internal_s();
+  if (!completed_.empty()) consider(earliest, completed_.begin()->first.first);
+  return earliest;
+}
+
+std::optional<double> VirtualLink::next_internal_s() const {
+  std::optional<double> earliest;
+  for (std::size_t end = 0; end < kEnds; ++end) consider(earliest, start_s(end));
+  if (is_can()) {
+    for (const std::optional<CanFlow>& flow : flows_) {
+      if (flow && flow->submit_bus_s) consider(earliest, to_link_s(*flow->submit_bus_s));
+    }
+    if (const std::optional<double> bus_s = can_bus_event_s()) {
+      consider(earliest, to_link_s(*bus_s));
+    }
+  }
+  if (config_.kind == LinkKind::kSpi) consider(earliest, spi_transfer_s());
+  // Never in the past (a time converted from the bus model's origin may round below now).
+  if (earliest) earliest = std::max(*earliest, now_s_);
+  return earliest;
+}
+
+std::vector<Delivery> VirtualLink::advance_to(double t_s) {
+  if (!std::isfinite(t_s) || t_s < now_s_) {
+    throw std::invalid_argument("VirtualLink::advance_to: time " + std::to_string(t_s) +
+                                " s is before the link's current time " + std::to_string(now_s_) +
+                                " s or not finite");
+  }
+  while (const std::optional<double> next_s = next_internal_s()) {
+    if (*next_s > t_s) break;
+    process_at(*next_s);
+  }
+  now_s_ = t_s;
+  std::vector<Delivery> done;
+  while (!completed_.empty() && completed_.begin()->first.first <= t_s) {
+    done.push_back(completed_.begin()->second);
+    completed_.erase(completed_.begin());
+  }
+  return done;
+}
+
+void VirtualLink::process_at(double t_s) {
+  now_s_ = std::max(now_s_, t_s);
+  for (std::size_t end = 0; end < kEnds; ++end) {
+    while (const std::optional<double> start = start_s(end)) {
+      if (*start > t_s) break;
+      start_message(end, *start);
+    }
+  }
+  if (is_can()) can_step(t_s);
+  if (config_.kind == LinkKind::kSpi) {
+    while (const std::optional<double> transfer = spi_transfer_s()) {
+      if (*transfer > t_s) break;
+      spi_transfer(*transfer);
+    }
+  }
+}
+
+std::optional<double> VirtualLink::start_s(std::size_t end) const {
+  const std::deque<Message>& queue = queued_[end];
+  if (queue.empty()) return std::nullopt;
+  const double t_ready_s = queue.front().t_ready_s;
+  switch (config_.kind) {
+    case LinkKind::kIdeal:
+      return t_ready_s;
+    case LinkKind::kUart:
+      return std::max(t_ready_s, free_at_s_[end]);
+    case LinkKind::kCan:
+    case LinkKind::kCanFd:
+      if (flows_[end]) return std::nullopt;  // one message at a time per sender
+      return std::max(t_ready_s, sender_free_at_s_[end]);
+    case LinkKind::kSpi:
+      return std::nullopt;  // the master's transfers pick it up (spi_transfer_s)
+  }
+  return std::nullopt;
+}
+
+void VirtualLink::start_message(std::size_t end, double t_s) {
+  const Message message = queued_[end].front();
+  queued_[end].pop_front();
   Delivery delivery;
-  delivery.from = from;
-  delivery.message_bytes = message_bytes;
-  double busy_s = 0.0;
-  if (is_can(config_.kind)) {
-    send_can(from, message_bytes, std::max(t_ready_s, free_at_s), delivery, busy_s);
-  } else {
-    const MessageTiming timing = message_timing(config_, message_bytes);
-    delivery.t_start_s =
-        config_.kind == LinkKind::kIdeal ? t_ready_s : std::max(t_ready_s, free_at_s);
-    delivery.t_delivered_s = delivery.t_start_s + timing.delivery_s + config_.latency_s;
-    delivery.frames = timing.frames;
-    delivery.fc_frames = timing.fc_frames;
-    delivery.wire_bits = timing.wire_bits;
-    delivery.data_bytes = timing.data_bytes;
-    if (config_.kind != LinkKind::kIdeal) free_at_s = delivery.t_start_s + timing.occupancy_s;
-    busy_s = timing.wire_time_s;
+  delivery.from = message.from;
+  delivery.tag = message.tag;
+  delivery.t_ready_s = message.t_ready_s;
+  delivery.message_bytes = message.bytes;
+
+  if (is_can()) {
+    CanFlow flow;
+    flow.message = message;
+    flow.plan = plan_isotp(message.bytes, effective_tx_dl(config_), config_.isotp.padding,
+                           config_.isotp.block_size);
+    flow.delivery = delivery;
+    CanBusModel& bus = *bus_;
+    const bool quiet = !flows_[0] && !flows_[1] && node_frames_[0].empty() &&
+                       node_frames_[1].empty() && !bus.on_wire() && bus.pending() == 0 &&
+                       config_.can_background.empty();
+    if (quiet) {
+      // Nothing on the bus: restart its clock at the message, so the times are the
+      // message-relative sums message_timing makes (exact for any start time).
+      bus.advance_to(std::max(bus.now_s(), t_s - bus_origin_s_));
+      bus.reset_time_origin();
+      bus_origin_s_ = t_s;
+      flow.start_bus_s = 0.0;
+    } else {
+      flow.start_bus_s = std::max(bus.now_s(), t_s - bus_origin_s_);
+    }
+    flows_[end] = std::move(flow);
+    can_schedule_next(end);
+    return;
   }
 
-  LinkStats& stats = stats_[index(from)];
-  stats.messages += 1;
-  stats.message_bytes += message_bytes;
-  stats.frames += delivery.frames;
-  stats.fc_frames += delivery.fc_frames;
-  stats.wire_bits += delivery.wire_bits;
-  stats.data_bytes += delivery.data_bytes;
-  stats.busy_s += busy_s;
-  stats.messages_lost += delivery.lost ? 1 : 0;
-  stats.error_frames += delivery.error_frames;
-  return delivery;
+  // Ideal and UART: the whole message at once (SPI messages start in spi_transfer).
+  const MessageTiming timing = message_timing(config_, message.bytes);
+  delivery.t_start_s = t_s;
+  delivery.t_delivered_s = delivery.t_start_s + timing.delivery_s + config_.latency_s;
+  delivery.frames = timing.frames;
+  delivery.fc_frames = timing.fc_frames;
+  delivery.wire_bits = timing.wire_bits;
+  delivery.data_bytes = timing.data_bytes;
+  if (config_.kind != LinkKind::kIdeal) free_at_s_[end] = delivery.t_start_s + timing.occupancy_s;
+  finish(delivery, timing.wire_time_s);
 }
+
+void VirtualLink::finish(const Delivery& delivery, double busy_s) {
+  add(stats_[index(delivery.from)], delivery, busy_s);
+  completed_.emplace(std::make_pair(delivery.t_delivered_s, next_seq_++), delivery);
+}
+
+Delivery VirtualLink::send(End from, std::size_t message_bytes, double t_ready_s) {
+  if (!idle()) {
+    throw std::logic_error(
+        "VirtualLink::send: the link still carries messages (use submit and advance_to)");
+  }
+  submit(from, message_bytes, t_ready_s);
+  while (const std::optional<double> next_s = next_event_s()) {
+    const std::vector<Delivery> done = advance_to(*next_s);
+    if (!done.empty()) return done.front();
+  }
+  throw std::logic_error("VirtualLink::send: the message was never delivered");
+}
+
+// ---- CAN --------------------------------------------------------------------------------------
+
+std::optional<double> VirtualLink::can_bus_event_s() const {
+  // Only while frames of the messages are on the bus: the background traffic alone is caught up
+  // when the next message starts.
+  if (node_frames_[0].empty() && node_frames_[1].empty()) return std::nullopt;
+  return bus_->next_event_s();
+}
+
+void VirtualLink::can_schedule_next(std::size_t f) {
+  CanFlow& flow = *flows_[f];
+  while (flow.next < flow.plan.frames.size()) {
+    const IsoTpFrame& frame = flow.plan.frames[flow.next];
+    const bool fc = frame.type == IsoTpFrameType::kFlowControl;
+    if (fc && !config_.isotp.fc_on_bus) {
+      ++flow.next;
+      continue;
+    }
+    if (fc && flow.delivery.lost) break;  // the receiver dropped the message: no FC
+    if (!flow.previous) {
+      flow.submit_bus_s = flow.start_bus_s;
+    } else {
+      // Its sender knows its own previous frame at the end, the other end's at the delivery.
+      const bool same_sender = flow.previous_fc == fc;
+      flow.submit_bus_s = (same_sender ? flow.last.t_end_s : flow.last.t_deliver_s) +
+                          isotp_gap_s(config_, *flow.previous, frame.type);
+    }
+    return;
+  }
+  can_finish(f);
+}
+
+void VirtualLink::can_step(double t_s) {
+  CanBusModel& bus = *bus_;
+  while (true) {
+    std::optional<double> next_bus_s;
+    for (const std::optional<CanFlow>& flow : flows_) {
+      if (flow && flow->submit_bus_s) consider(next_bus_s, flow->submit_bus_s);
+    }
+    const std::optional<double> bus_event_s = can_bus_event_s();
+    consider(next_bus_s, bus_event_s);
+    if (!next_bus_s || to_link_s(*next_bus_s) > t_s) return;
+    // Hand the frames due now to the bus before it runs to now: they compete from their time.
+    for (std::size_t f = 0; f < kEnds; ++f) {
+      if (!flows_[f] || !flows_[f]->submit_bus_s || *flows_[f]->submit_bus_s > *next_bus_s) {
+        continue;
+      }
+      CanFlow& flow = *flows_[f];
+      const IsoTpFrame& frame = flow.plan.frames[flow.next];
+      const bool fc = frame.type == IsoTpFrameType::kFlowControl;
+      const bool from_coprocessor = flow.message.from == End::kCoprocessor;
+      CanBusFrame can;
+      // The sender's frames carry its id, the receiver's FC the receiver's.
+      can.id = from_coprocessor == fc ? config_.isotp.host_tx_id : config_.isotp.coprocessor_tx_id;
+      can.extended = config_.extended_id;
+      can.fd = config_.kind == LinkKind::kCanFd;
+      can.brs = can.fd;
+      can.len = static_cast<std::uint8_t>(frame.frame_bytes);
+      const std::size_t node = fc ? index(other(flow.message.from)) : f;
+      bus.submit(node, can, std::max(*flow.submit_bus_s, bus.now_s()));
+      node_frames_[node].push_back(f);
+      flow.submit_bus_s.reset();
+    }
+    if (bus_event_s && *bus_event_s <= *next_bus_s) {
+      for (const CanTransmission& tx : bus.advance_to(*bus_event_s)) can_on_transmission(tx);
+    }
+  }
+}
+
+void VirtualLink::can_on_transmission(const CanTransmission& tx) {
+  if (record_can_frames_) {
+    CanTransmission copy = tx;
+    copy.t_ready_s = to_link_s(tx.t_ready_s);
+    copy.t_first_start_s = to_link_s(tx.t_first_start_s);
+    copy.t_start_s = to_link_s(tx.t_start_s);
+    copy.t_end_s = to_link_s(tx.t_end_s);
+    copy.t_deliver_s = to_link_s(tx.t_deliver_s);
+    can_frames_.push_back(copy);
+  }
+  if (CanBusModel::is_background_node(tx.node)) return;
+  std::deque<std::size_t>& frames = node_frames_[tx.node];
+  const std::size_t f = frames.front();  // a node's frames cross in submission order
+  frames.pop_front();
+  CanFlow& flow = *flows_[f];
+  const IsoTpFrame& frame = flow.plan.frames[flow.next];
+  const bool fc = frame.type == IsoTpFrameType::kFlowControl;
+  Delivery& delivery = flow.delivery;
+  if (!flow.previous) delivery.t_start_s = to_link_s(tx.t_first_start_s);
+  flow.previous = frame.type;
+  flow.previous_fc = fc;
+  flow.last = tx;
+  (fc ? delivery.fc_frames : delivery.frames) += 1;
+  delivery.wire_bits += tx.bits;
+  delivery.data_bytes += frame.frame_bytes;
+  delivery.error_frames += tx.attempts - 1;
+  delivery.error_bits += tx.error_bits;
+  flow.busy_s += can_bus_frame_duration_s(bus_->config(), tx.frame) + tx.error_s;
+  ++flow.next;
+  if (tx.lost) {
+    delivery.lost = true;
+    // A lost SF/FF or FC ends the message (no FC follows, or the sender waits for one); after a
+    // lost CF the sender goes on, the receiver drops the rest (sequence gap).
+    if (frame.type != IsoTpFrameType::kConsecutive) {
+      can_finish(f);
+      return;
+    }
+  }
+  can_schedule_next(f);
+}
+
+void VirtualLink::can_finish(std::size_t f) {
+  CanFlow& flow = *flows_[f];
+  flow.delivery.t_delivered_s = bus_origin_s_ + flow.last.t_deliver_s + config_.latency_s;
+  const double free_s = bus_origin_s_ + (flow.last.t_end_s + config_.frame_gap_s);
+  sender_free_at_s_[f] = free_s;
+  free_at_s_[0] = std::max(free_at_s_[0], free_s);
+  finish(flow.delivery, flow.busy_s);
+  flows_[f].reset();
+}
+
+std::vector<CanTransmission> VirtualLink::take_can_frames() {
+  std::vector<CanTransmission> frames;
+  frames.swap(can_frames_);
+  return frames;
+}
+
+// ---- SPI --------------------------------------------------------------------------------------
+
+std::optional<double> VirtualLink::spi_transfer_s() const {
+  std::optional<double> earliest;
+  for (std::size_t end = 0; end < kEnds; ++end) {
+    if (spi_[end]) {
+      consider(earliest, free_at_s_[0]);
+    } else if (!queued_[end].empty()) {
+      consider(earliest, std::max(queued_[end].front().t_ready_s, free_at_s_[0]));
+    }
+  }
+  return earliest;
+}
+
+void VirtualLink::spi_transfer(double t_s) {
+  const double transfer_s = spi_transfer_duration_s(config_.spi, config_.bitrate_bps);
+  const double gap_s = config_.spi.gap_s + config_.frame_gap_s;
+  if (spi_burst_transfers_ == 0 || t_s != free_at_s_[0]) {  // the master was idle: a new burst
+    spi_burst_origin_s_ = t_s;
+    spi_burst_transfers_ = 0;
+  }
+  // The burst's k-th transfer ends after k + 1 transfers and k gaps (message_timing's sums).
+  const auto k = static_cast<double>(spi_burst_transfers_);
+  const double end_rel_s = (k + 1.0) * transfer_s + k * gap_s;
+  const double t_end_s = spi_burst_origin_s_ + end_rel_s;
+  free_at_s_[0] = spi_burst_origin_s_ + (end_rel_s + gap_s);
+  ++spi_burst_transfers_;
+  spi_busy_s_ += transfer_s;
+  for (std::size_t end = 0; end < kEnds; ++end) {
+    if (!spi_[end] && !queued_[end].empty() && queued_[end].front().t_ready_s <= t_s) {
+      const Message message = queued_[end].front();
+      queued_[end].pop_front();
+      SpiMessage m;
+      m.message = message;
+      m.segments_left = spi_transfer_count(message.bytes, config_.spi);
+      m.delivery.from = message.from;
+      m.delivery.tag = message.tag;
+      m.delivery.t_ready_s = message.t_ready_s;
+      m.delivery.message_bytes = message.bytes;
+      m.delivery.t_start_s = t_s;
+      spi_[end] = m;
+    }
+    if (!spi_[end]) continue;  // this direction clocks an idle transfer
+    SpiMessage& m = *spi_[end];
+    m.delivery.frames += 1;
+    m.delivery.data_bytes += config_.spi.transfer_bytes;
+    m.delivery.wire_bits += 8 * static_cast<std::uint64_t>(config_.spi.transfer_bytes);
+    if (--m.segments_left == 0) {
+      m.delivery.t_delivered_s = t_end_s + config_.latency_s;
+      finish(m.delivery, static_cast<double>(m.delivery.frames) * transfer_s);
+      spi_[end].reset();
+    }
+  }
+}
+
+// ---- statistics -------------------------------------------------------------------------------
 
 double VirtualLink::medium_free_at_s(End from) const { return free_at_s_[medium_index(from)]; }
 
@@ -162,6 +428,7 @@ double VirtualLink::utilization(End from, double t_span_s) const {
 
 double VirtualLink::utilization(double t_span_s) const {
   if (!(t_span_s > 0.0)) throw std::invalid_argument("utilization: t_span_s must be > 0");
+  if (config_.kind == LinkKind::kSpi) return spi_busy_s_ / t_span_s;
   const double busy_s = total_stats().busy_s;
   return shared_medium() ? busy_s / t_span_s : busy_s / (2.0 * t_span_s);
 }
@@ -169,10 +436,22 @@ double VirtualLink::utilization(double t_span_s) const {
 const CanBusStats* VirtualLink::can_bus_stats() const { return bus_ ? &bus_->stats() : nullptr; }
 
 void VirtualLink::reset() {
+  now_s_ = 0.0;
+  next_seq_ = 0;
+  queued_ = {};
+  completed_.clear();
   free_at_s_ = {};
   stats_ = {};
   bus_origin_s_ = 0.0;
   if (bus_) bus_.emplace(can_bus_config(config_));
+  flows_ = {};
+  sender_free_at_s_ = {};
+  node_frames_ = {};
+  can_frames_.clear();
+  spi_ = {};
+  spi_burst_origin_s_ = 0.0;
+  spi_burst_transfers_ = 0;
+  spi_busy_s_ = 0.0;
 }
 
 }  // namespace qlio::sim_link

@@ -2,22 +2,50 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace qlio::sim_link {
 namespace {
 
 constexpr double kEps = 1e-12;
 
+/// Runs the link event by event until everything submitted is delivered.
+std::vector<Delivery> drain(VirtualLink& link) {
+  std::vector<Delivery> all;
+  while (const std::optional<double> next_s = link.next_event_s()) {
+    for (const Delivery& d : link.advance_to(*next_s)) all.push_back(d);
+  }
+  EXPECT_TRUE(link.idle());
+  return all;
+}
+
+/// The delivery with this tag.
+const Delivery& tagged(const std::vector<Delivery>& all, std::uint64_t tag) {
+  const auto it =
+      std::find_if(all.begin(), all.end(), [&](const Delivery& d) { return d.tag == tag; });
+  if (it == all.end()) throw std::runtime_error("no delivery tagged " + std::to_string(tag));
+  return *it;
+}
+
 TEST(VirtualLink, BackToBackMessagesDeliverInOrder) {
   VirtualLink link(parse_link_spec("can:1M"));
   // 8 B: FF + FC + CF, 3 * 135 bits at 1 Mbit/s.
   const double d = 3 * 135e-6;
-  const Delivery first = link.send(End::kCoprocessor, 8, 0.0);
-  const Delivery second = link.send(End::kCoprocessor, 8, 0.0);
+  link.submit(End::kCoprocessor, 8, 0.0, 1);
+  link.submit(End::kCoprocessor, 8, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  ASSERT_EQ(all.size(), 2u);
+  const Delivery& first = all[0];
+  const Delivery& second = all[1];
+  EXPECT_EQ(first.tag, 1u);
+  EXPECT_EQ(second.tag, 2u);
   EXPECT_EQ(first.from, End::kCoprocessor);
   EXPECT_DOUBLE_EQ(first.t_start_s, 0.0);
   EXPECT_NEAR(first.t_delivered_s, d, kEps);
@@ -43,62 +71,78 @@ TEST(VirtualLink, IdleMediumStartsWhenReady) {
 
 TEST(VirtualLink, CanDirectionsShareTheBus) {
   VirtualLink link(parse_link_spec("can:500k"));
-  const Delivery up = link.send(End::kCoprocessor, 1500, 0.0);
-  const Delivery down = link.send(End::kHost, 7, 0.0);
-  EXPECT_DOUBLE_EQ(down.t_start_s, up.t_delivered_s);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, 7, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  const Delivery& up = tagged(all, 1);
+  const Delivery& down = tagged(all, 2);
+  // The SF waits for the co-processor's FF (0x7E0 wins the arbitration at 0), then goes first.
+  EXPECT_NEAR(down.t_start_s, 135 / 500e3, kEps);
   EXPECT_NEAR(down.t_delivered_s - down.t_start_s, 135 / 500e3, kEps);
+  EXPECT_NEAR(up.t_delivered_s, (215 + 1 + 1) * 135 / 500e3, 1e-9);  // every frame, no idle
   EXPECT_DOUBLE_EQ(link.medium_free_at_s(End::kCoprocessor), link.medium_free_at_s(End::kHost));
   EXPECT_TRUE(link.shared_medium());
 }
 
-TEST(VirtualLink, SpiDirectionsShareTheMediumWithGaps) {
+TEST(VirtualLink, SpiDirectionsShareTheTransfers) {
   VirtualLink link(parse_link_spec("spi:10M"));
-  const Delivery up = link.send(End::kCoprocessor, 100, 0.0);
-  const Delivery down = link.send(End::kHost, 100, 0.0);
-  // One 206.8 us transfer each; the second starts after the first's 2 us gap.
-  EXPECT_NEAR(up.t_delivered_s, 206.8e-6, kEps);
-  EXPECT_NEAR(down.t_start_s, 208.8e-6, kEps);
-  EXPECT_NEAR(down.t_delivered_s, 415.6e-6, kEps);
+  link.submit(End::kCoprocessor, 100, 0.0, 1);
+  link.submit(End::kHost, 100, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  // One 206.8 us full-duplex transfer carries both (MOSI and MISO at once).
+  EXPECT_NEAR(tagged(all, 1).t_delivered_s, 206.8e-6, kEps);
+  EXPECT_NEAR(tagged(all, 2).t_start_s, 0.0, kEps);
+  EXPECT_NEAR(tagged(all, 2).t_delivered_s, 206.8e-6, kEps);
+  EXPECT_NEAR(link.utilization(206.8e-6), 1.0, kEps);  // the shared transfer counts once
+  EXPECT_NEAR(link.utilization(End::kHost, 206.8e-6), 1.0, kEps);
 }
 
 TEST(VirtualLink, UartDirectionsAreIndependent) {
   VirtualLink link(parse_link_spec("uart:921600"));
-  const Delivery up = link.send(End::kCoprocessor, 1500, 0.0);
-  const Delivery down = link.send(End::kHost, 1500, 0.0);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, 1500, 0.0, 2);
+  link.submit(End::kCoprocessor, 1500, 0.0, 3);
+  const std::vector<Delivery> all = drain(link);
+  const Delivery& up = tagged(all, 1);
+  const Delivery& down = tagged(all, 2);
   EXPECT_DOUBLE_EQ(down.t_start_s, 0.0);
   EXPECT_DOUBLE_EQ(down.t_delivered_s, up.t_delivered_s);
   EXPECT_FALSE(link.shared_medium());
   // The same direction still queues.
-  const Delivery up2 = link.send(End::kCoprocessor, 1500, 0.0);
-  EXPECT_DOUBLE_EQ(up2.t_start_s, up.t_delivered_s);
+  EXPECT_DOUBLE_EQ(tagged(all, 3).t_start_s, up.t_delivered_s);
 }
 
 TEST(VirtualLink, LatencyDelaysDeliveryNotTheMedium) {
   LinkConfig config = parse_link_spec("can:1M");
   config.latency_s = 1e-3;
   VirtualLink link(config);
-  const Delivery first = link.send(End::kCoprocessor, 7, 0.0);
-  EXPECT_NEAR(first.t_delivered_s, 135e-6 + 1e-3, kEps);
-  const Delivery second = link.send(End::kCoprocessor, 7, 0.0);
-  EXPECT_NEAR(second.t_start_s, 135e-6, kEps);
+  link.submit(End::kCoprocessor, 7, 0.0, 1);
+  link.submit(End::kCoprocessor, 7, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  EXPECT_NEAR(tagged(all, 1).t_delivered_s, 135e-6 + 1e-3, kEps);
+  EXPECT_NEAR(tagged(all, 2).t_start_s, 135e-6, kEps);
 }
 
 TEST(VirtualLink, FrameGapReservesTheMedium) {
   LinkConfig config = parse_link_spec("uart:921600");
   config.frame_gap_s = 50e-6;
   VirtualLink link(config);
-  const Delivery first = link.send(End::kCoprocessor, 10, 0.0);
-  const Delivery second = link.send(End::kCoprocessor, 10, 0.0);
-  EXPECT_NEAR(first.t_delivered_s, 160 / 921600.0, kEps);
-  EXPECT_NEAR(second.t_start_s, first.t_delivered_s + 50e-6, kEps);
+  link.submit(End::kCoprocessor, 10, 0.0, 1);
+  link.submit(End::kCoprocessor, 10, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  EXPECT_NEAR(tagged(all, 1).t_delivered_s, 160 / 921600.0, kEps);
+  EXPECT_NEAR(tagged(all, 2).t_start_s, tagged(all, 1).t_delivered_s + 50e-6, kEps);
 }
 
 TEST(VirtualLink, IdealDeliversAtOnce) {
   LinkConfig config = parse_link_spec("ideal");
   config.latency_s = 2e-3;
   VirtualLink link(config);
-  const Delivery a = link.send(End::kCoprocessor, 1 << 20, 5.0);
-  const Delivery b = link.send(End::kCoprocessor, 1 << 20, 5.0);
+  link.submit(End::kCoprocessor, 1 << 20, 5.0, 1);
+  link.submit(End::kCoprocessor, 1 << 20, 5.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  const Delivery& a = tagged(all, 1);
+  const Delivery& b = tagged(all, 2);
   EXPECT_DOUBLE_EQ(a.t_start_s, 5.0);
   EXPECT_DOUBLE_EQ(a.t_delivered_s, 5.002);
   EXPECT_DOUBLE_EQ(b.t_start_s, 5.0);
@@ -108,9 +152,10 @@ TEST(VirtualLink, IdealDeliversAtOnce) {
 
 TEST(VirtualLink, StatisticsPerDirectionAndTotal) {
   VirtualLink link(parse_link_spec("can:500k"));
-  link.send(End::kCoprocessor, 1500, 0.0);
-  link.send(End::kCoprocessor, 7, 0.0);
-  link.send(End::kHost, 8, 0.0);
+  link.submit(End::kCoprocessor, 1500, 0.0);
+  link.submit(End::kCoprocessor, 7, 0.0);
+  link.submit(End::kHost, 8, 0.0);
+  drain(link);
   const LinkStats& up = link.stats(End::kCoprocessor);
   EXPECT_EQ(up.messages, 2u);
   EXPECT_EQ(up.message_bytes, 1507u);
@@ -130,12 +175,13 @@ TEST(VirtualLink, StatisticsPerDirectionAndTotal) {
   EXPECT_EQ(total.fc_frames, 2u);
   EXPECT_EQ(total.wire_bits, 220u * 135u);
   EXPECT_NEAR(total.busy_s, 220 * 135 / 500e3, kEps);
-  // Everything was back to back from 0: the bus was busy until the last delivery.
+  // Everything was back to back from 0 (interleaved): the bus was busy until the last delivery.
   EXPECT_NEAR(link.medium_free_at_s(End::kHost), total.busy_s, kEps);
 
   link.reset();
   EXPECT_EQ(link.total_stats().messages, 0u);
   EXPECT_EQ(link.medium_free_at_s(End::kHost), 0.0);
+  EXPECT_EQ(link.now_s(), 0.0);
 }
 
 TEST(VirtualLink, UtilizationIsBusyOverSpan) {
@@ -163,7 +209,22 @@ TEST(VirtualLink, RejectsBadInputs) {
   EXPECT_THROW(link.send(End::kHost, 10, std::numeric_limits<double>::infinity()),
                std::invalid_argument);
   EXPECT_THROW(link.send(End::kHost, 0, 0.0), std::invalid_argument);
+  EXPECT_THROW(link.submit(End::kHost, 0, 0.0), std::invalid_argument);
+  EXPECT_TRUE(link.idle());
   EXPECT_EQ(link.total_stats().messages, 0u);
+  // Submissions before the link's current time are refused, naming both times.
+  link.advance_to(1.25);
+  try {
+    link.submit(End::kHost, 10, 0.5);
+    ADD_FAILURE() << "a submission in the past was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("0.5"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("1.25"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(link.advance_to(1.0), std::invalid_argument);
+  // send() is for a lone message: not while others are in flight.
+  link.submit(End::kHost, 10, 2.0);
+  EXPECT_THROW(link.send(End::kCoprocessor, 10, 2.0), std::logic_error);
   LinkConfig bad = parse_link_spec("can:1M");
   bad.bitrate_bps = 0;
   EXPECT_THROW(VirtualLink{bad}, std::invalid_argument);
@@ -174,14 +235,16 @@ TEST(VirtualLink, RejectsBadInputs) {
 TEST(VirtualLink, IsDeterministic) {
   const auto run = [] {
     VirtualLink link(parse_link_spec("canfd:1M/5M"));
-    double t = 0.0;
     for (int i = 0; i < 100; ++i) {
-      t = link.send(i % 3 == 0 ? End::kHost : End::kCoprocessor, 17 + 97 * i, 1e-4 * i)
-              .t_delivered_s;
+      link.submit(i % 3 == 0 ? End::kHost : End::kCoprocessor, 17 + 97 * i, 1e-4 * i, i);
     }
-    return t;
+    std::vector<double> times;
+    for (const Delivery& d : drain(link)) times.push_back(d.t_delivered_s);
+    return times;
   };
-  EXPECT_EQ(run(), run());
+  const std::vector<double> a = run();
+  EXPECT_EQ(a.size(), 100u);
+  EXPECT_EQ(a, run());
 }
 
 // ---- CAN on CanBusModel -----------------------------------------------------------------------
@@ -293,6 +356,215 @@ TEST(VirtualLinkCanBus, ImpairmentsOnOtherLinksAreRefused) {
   config = parse_link_spec("spi:10M");
   config.can_background = parse_can_background_spec("0x100:10:8");
   EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
+}
+
+// ---- event-driven: messages interleave, out-of-order submissions ------------------------------
+
+// A POSE_RESPONSE: the 8-byte protocol header and its 128-byte body (protocol/messages.hpp).
+constexpr std::size_t kPoseResponseBytes = 8 + 128;
+
+TEST(VirtualLinkEvents, OppositeMessagesInterleaveFrameByFrameOnCan) {
+  const LinkConfig config = parse_link_spec("can:500k");
+  const MessageTiming up_alone = message_timing(config, 1500);
+  const MessageTiming down_alone = message_timing(config, kPoseResponseBytes);
+  VirtualLink link(config);
+  link.record_can_frames(true);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  ASSERT_EQ(all.size(), 2u);
+  const Delivery& up = tagged(all, 1);
+  const Delivery& down = tagged(all, 2);
+  // The framing is the lone message's.
+  for (const auto& [d, alone] : {std::pair{up, up_alone}, std::pair{down, down_alone}}) {
+    EXPECT_EQ(d.frames, alone.frames);
+    EXPECT_EQ(d.fc_frames, alone.fc_frames);
+    EXPECT_EQ(d.wire_bits, alone.wire_bits);
+    EXPECT_EQ(d.data_bytes, alone.data_bytes);
+  }
+  // The host's message shares the bus instead of waiting for the whole 1500 bytes: each of its
+  // frames waits for at most one co-processor frame.
+  EXPECT_EQ(all[0].tag, 2u);
+  EXPECT_LT(down.t_delivered_s, up_alone.delivery_s / 4);
+  EXPECT_LE(down.t_delivered_s,
+            down_alone.delivery_s + up_alone.delivery_s / static_cast<double>(up.frames) *
+                                        static_cast<double>(down.frames + down.fc_frames + 1));
+  // The bus never idles: the last delivery is the sum of every frame's time (frame-time model).
+  EXPECT_NEAR(up.t_delivered_s, up_alone.wire_time_s + down_alone.wire_time_s, 1e-9);
+
+  const std::vector<CanTransmission> frames = link.take_can_frames();
+  ASSERT_EQ(frames.size(), up.frames + up.fc_frames + down.frames + down.fc_frames);
+  const CanBusConfig bus = can_bus_config(config);
+  double wire_s = 0.0;
+  std::size_t cop_id_frames = 0, host_between = 0;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const CanTransmission& tx = frames[i];
+    wire_s += can_bus_frame_duration_s(bus, tx.frame);
+    cop_id_frames += tx.frame.id == config.isotp.coprocessor_tx_id;
+    if (i > 0) {
+      EXPECT_NEAR(tx.t_start_s, frames[i - 1].t_end_s, 1e-9) << "frame " << i;
+    }
+    // Arbitration: a frame already waiting when this one started (an end hands its next frame
+    // to the bus when it has seen its previous one cross, so not before) has a higher id.
+    for (std::size_t j = i + 1; j < frames.size(); ++j) {
+      if (frames[j].t_ready_s < tx.t_start_s && frames[j].node != tx.node) {
+        EXPECT_GT(frames[j].frame.id, tx.frame.id) << "frames " << i << ", " << j;
+      }
+    }
+    host_between += tx.frame.id == config.isotp.host_tx_id && i > 0 && i + 1 < frames.size();
+  }
+  EXPECT_NEAR(wire_s, up.t_delivered_s, 1e-9);
+  // 0x7E0: the co-processor's data frames and its FC for the host's message; 0x7E8 the rest.
+  EXPECT_EQ(cop_id_frames, up_alone.frames + down_alone.fc_frames);
+  // Both FFs were ready at 0: the lower id (the co-processor's 0x7E0) went first.
+  ASSERT_GE(frames.size(), 2u);
+  EXPECT_EQ(frames[0].t_ready_s, 0.0);
+  EXPECT_EQ(frames[1].t_ready_s, 0.0);
+  EXPECT_EQ(frames[0].frame.id, config.isotp.coprocessor_tx_id);
+  EXPECT_EQ(frames[1].frame.id, config.isotp.host_tx_id);
+  // Every host-id frame went between the co-processor's first and last.
+  EXPECT_EQ(host_between, down_alone.frames + up_alone.fc_frames);
+  EXPECT_NEAR(link.total_stats().busy_s, up.t_delivered_s, 1e-9);
+}
+
+TEST(VirtualLinkEvents, TheLowerIdWinsTheArbitration) {
+  // The same two messages with the host's id below the co-processor's: the host's FF goes first.
+  LinkConfig config = parse_link_spec("can:500k");
+  config.isotp.host_tx_id = 0x700;
+  VirtualLink link(config);
+  link.record_can_frames(true);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  const std::vector<CanTransmission> frames = link.take_can_frames();
+  ASSERT_GE(frames.size(), 2u);
+  EXPECT_EQ(frames[0].frame.id, 0x700u);
+  EXPECT_EQ(frames[0].node, 1u);  // the host's node
+  EXPECT_EQ(frames[1].frame.id, config.isotp.coprocessor_tx_id);
+  EXPECT_EQ(tagged(all, 2).t_start_s, 0.0);
+  EXPECT_NEAR(tagged(all, 1).t_start_s, frames[0].t_end_s, kEps);
+
+  // Background frames (0x100 every ms) hold the bus while both ends have a frame waiting: when
+  // it frees, the waiting frames go by id, whichever end or node they come from.
+  LinkConfig busy = parse_link_spec("can:500k");
+  busy.can_background = parse_can_background_spec("0x100:1:8");
+  VirtualLink loaded(busy);
+  loaded.record_can_frames(true);
+  loaded.submit(End::kCoprocessor, 1500, 0.0, 1);
+  loaded.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
+  drain(loaded);
+  const std::vector<CanTransmission> trace = loaded.take_can_frames();
+  std::size_t contests = 0;
+  for (std::size_t i = 0; i < trace.size(); ++i) {
+    for (std::size_t j = i + 1; j < trace.size(); ++j) {
+      // Only the head of each node's FIFO competes: frames of other nodes.
+      if (trace[j].t_ready_s < trace[i].t_start_s && trace[j].node != trace[i].node) {
+        ++contests;
+        EXPECT_GT(trace[j].frame.id, trace[i].frame.id) << "frames " << i << ", " << j;
+      }
+    }
+  }
+  EXPECT_GT(contests, 10u);
+}
+
+TEST(VirtualLinkEvents, SpiOppositeMessagesShareTheTransfers) {
+  const LinkConfig config = parse_link_spec("spi:10M");
+  const MessageTiming alone = message_timing(config, 1500);
+  for (const End from : {End::kCoprocessor, End::kHost}) {
+    VirtualLink link(config);
+    const Delivery d = link.send(from, 1500, 0.25);
+    EXPECT_EQ(d.t_start_s, 0.25);
+    EXPECT_EQ(d.t_delivered_s, 0.25 + alone.delivery_s);
+    EXPECT_EQ(link.medium_free_at_s(from), 0.25 + alone.occupancy_s);
+    EXPECT_EQ(d.frames, alone.frames);
+    EXPECT_EQ(d.wire_bits, alone.wire_bits);
+    EXPECT_EQ(d.data_bytes, alone.data_bytes);
+    EXPECT_EQ(link.stats(from).busy_s, alone.wire_time_s);
+  }
+  VirtualLink link(config);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, 1500, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  // Both ride the same transfers: together they take the time of one.
+  EXPECT_EQ(tagged(all, 1).t_delivered_s, alone.delivery_s);
+  EXPECT_EQ(tagged(all, 2).t_delivered_s, alone.delivery_s);
+  EXPECT_EQ(link.total_stats().wire_bits, 2 * alone.wire_bits);  // MOSI and MISO
+  EXPECT_NEAR(link.utilization(alone.delivery_s), alone.wire_time_s / alone.delivery_s, kEps);
+
+  // A short message in the other direction rides the first transfer; one ready later joins the
+  // burst at the next transfer.
+  const double transfer_s = spi_transfer_duration_s(config.spi, config.bitrate_bps);
+  link.reset();
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, 100, 0.0, 2);
+  link.submit(End::kHost, 100, transfer_s / 2, 3);
+  const std::vector<Delivery> mixed = drain(link);
+  EXPECT_EQ(mixed[0].tag, 2u);
+  EXPECT_NEAR(tagged(mixed, 2).t_delivered_s, transfer_s, kEps);
+  EXPECT_NEAR(tagged(mixed, 3).t_start_s, transfer_s + config.spi.gap_s, kEps);
+  EXPECT_NEAR(tagged(mixed, 3).t_delivered_s, 2 * transfer_s + config.spi.gap_s, kEps);
+  EXPECT_EQ(tagged(mixed, 1).t_delivered_s, alone.delivery_s);
+}
+
+TEST(VirtualLinkEvents, OutOfOrderSubmissionsAreServedInTimeOrder) {
+  for (const char* spec : {"can:1M", "canfd:1M/5M", "uart:921600", "spi:10M", "ideal"}) {
+    SCOPED_TRACE(spec);
+    const LinkConfig config = parse_link_spec(spec);
+    const MessageTiming timing = message_timing(config, 200);
+    VirtualLink link(config);
+    // Call order: late, then early, on the same end; then the other end, earliest of all.
+    link.submit(End::kCoprocessor, 200, 0.5, 1);
+    link.submit(End::kCoprocessor, 200, 0.2, 2);
+    link.submit(End::kHost, 200, 0.1, 3);
+    const std::vector<Delivery> all = drain(link);
+    ASSERT_EQ(all.size(), 3u);
+    EXPECT_EQ(all[0].tag, 3u);
+    EXPECT_EQ(all[1].tag, 2u);
+    EXPECT_EQ(all[2].tag, 1u);
+    for (const Delivery& d : all) {
+      // Each started when ready (the link was idle then) and took its lone time.
+      EXPECT_EQ(d.t_start_s, d.t_ready_s);
+      EXPECT_NEAR(d.t_delivered_s - d.t_start_s, timing.delivery_s, 1e-12);
+    }
+    EXPECT_EQ(tagged(all, 1).t_ready_s, 0.5);
+
+    // Submitted while the link is running, for the future: it waits for its time.
+    link.reset();
+    link.submit(End::kHost, 200, 0.0, 4);
+    ASSERT_TRUE(link.advance_to(1e-6).empty() || config.kind == LinkKind::kIdeal);
+    link.submit(End::kHost, 200, 0.3, 5);
+    link.submit(End::kHost, 200, 1e-6, 6);
+    const std::vector<Delivery> later = drain(link);
+    const Delivery& early = tagged(later, 6);
+    EXPECT_GE(early.t_start_s, 1e-6);
+    EXPECT_LT(early.t_delivered_s, tagged(later, 5).t_start_s);
+    EXPECT_EQ(tagged(later, 5).t_start_s, 0.3);
+  }
+}
+
+TEST(VirtualLinkEvents, NextEventWalksTheFramesAndDeliveriesComeAtTheirTime) {
+  // can:1M, 8 bytes: FF, FC, CF of 135 us each. next_event_s steps through the frames; the
+  // delivery comes back only from the advance that reaches its time.
+  VirtualLink link(parse_link_spec("can:1M"));
+  EXPECT_FALSE(link.next_event_s().has_value());
+  link.submit(End::kCoprocessor, 8, 1.0, 7);
+  std::vector<double> events;
+  std::vector<Delivery> got;
+  while (const std::optional<double> next_s = link.next_event_s()) {
+    events.push_back(*next_s);
+    const std::vector<Delivery> d = link.advance_to(*next_s);
+    got.insert(got.end(), d.begin(), d.end());
+    if (got.empty()) {
+      EXPECT_LT(*next_s, 1.0 + 3 * 135e-6 - kEps);
+    }
+  }
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].tag, 7u);
+  EXPECT_NEAR(got[0].t_delivered_s, 1.0 + 3 * 135e-6, kEps);
+  EXPECT_EQ(events.front(), 1.0);
+  EXPECT_TRUE(std::is_sorted(events.begin(), events.end()));
+  EXPECT_GE(events.size(), 4u);  // the message start and at least each frame's end
+  EXPECT_EQ(link.now_s(), got[0].t_delivered_s);
 }
 
 }  // namespace
