@@ -18,27 +18,11 @@ namespace {
 
 using Endpoint = boost::asio::local::stream_protocol::endpoint;
 
-constexpr uint8_t kSelect = 0x01;
-constexpr uint8_t kDeselect = 0x02;
-constexpr uint8_t kMiso = 0x03;
-constexpr uint8_t kReady = 0x04;
-constexpr std::size_t kMessageHeaderBytes = 5;  ///< type, u32 little-endian length
+constexpr uint8_t kSelect = kSpiSocketSelect;
+constexpr uint8_t kDeselect = kSpiSocketDeselect;
+constexpr uint8_t kMiso = kSpiSocketMiso;
+constexpr uint8_t kReady = kSpiSocketReady;
 constexpr std::size_t kReadBufferBytes = 4096;
-
-/// The body length a socket message of this type has, or nothing for an unknown type.
-std::optional<std::size_t> body_length(uint8_t type, std::size_t transfer_bytes) {
-  switch (type) {
-    case kSelect:
-      return 0;
-    case kDeselect:
-    case kMiso:
-      return transfer_bytes;
-    case kReady:
-      return 1;
-    default:
-      return std::nullopt;
-  }
-}
 
 void require_time(double value_us, const char* name) {
   if (!std::isfinite(value_us) || value_us < 0.0) {
@@ -47,7 +31,9 @@ void require_time(double value_us, const char* name) {
   }
 }
 
-void check_config(const SpiTransportConfig& config) {
+}  // namespace
+
+void validate(const SpiTransportConfig& config) {
   if (config.socket_path.empty()) throw std::invalid_argument("spi: socket_path is empty");
   if (!std::isfinite(config.sck_hz) || config.sck_hz <= 0.0) {
     throw std::invalid_argument("spi: sck_hz must be > 0, got " + std::to_string(config.sck_hz));
@@ -58,8 +44,10 @@ void check_config(const SpiTransportConfig& config) {
   validate(SpiFramingConfig{config.transfer_bytes, config.max_message_bytes});
 }
 
+namespace {
+
 SpiTransportConfig checked(SpiTransportConfig config) {
-  check_config(config);
+  validate(config);
   return config;
 }
 
@@ -113,6 +101,7 @@ SpiTransportBase::SpiTransportBase(boost::asio::io_context& io, SpiTransportConf
       segmenter_({config_.transfer_bytes, config_.max_message_bytes}),
       reassembler_({config_.transfer_bytes, config_.max_message_bytes}),
       read_buffer_(kReadBufferBytes),
+      decoder_(config_.transfer_bytes),
       inbox_(io, config_.max_queued_messages) {}
 
 SpiTransportBase::~SpiTransportBase() = default;
@@ -131,39 +120,24 @@ void SpiTransportBase::on_read(const boost::system::error_code& ec, std::size_t 
     fail_link(link_error_of(ec));
     return;
   }
-  rx_.insert(rx_.end(), read_buffer_.begin(),
-             read_buffer_.begin() + static_cast<std::ptrdiff_t>(n));
+  decoder_.append(std::span<const uint8_t>(read_buffer_.data(), n));
   if (parse_messages()) start_read();
 }
 
 bool SpiTransportBase::parse_messages() {
-  std::size_t pos = 0;
-  while (rx_.size() - pos >= kMessageHeaderBytes) {
-    const uint8_t type = rx_[pos];
-    uint32_t length = 0;
-    for (std::size_t i = 0; i < 4; ++i)
-      length |= static_cast<uint32_t>(rx_[pos + 1 + i]) << (8 * i);
-    const std::optional<std::size_t> expected = body_length(type, config_.transfer_bytes);
-    if (!expected || length != *expected) {
-      fail_link(LinkErrc::kMalformedFrame);  // unknown type, or the peer's transfer size differs
-      return false;
-    }
-    if (rx_.size() - pos - kMessageHeaderBytes < length) break;
-    const std::span<const uint8_t> body(rx_.data() + pos + kMessageHeaderBytes, length);
-    pos += kMessageHeaderBytes + length;
-    on_message(type, body);
+  while (std::optional<SpiSocketMessage> message = decoder_.next()) {
+    on_message(message->type, message->body);
     if (closed_ || link_error_) return false;
   }
-  rx_.erase(rx_.begin(), rx_.begin() + static_cast<std::ptrdiff_t>(pos));
+  if (decoder_.failed()) {
+    fail_link(LinkErrc::kMalformedFrame);  // unknown type, or the peer's transfer size differs
+    return false;
+  }
   return true;
 }
 
 void SpiTransportBase::write_message(uint8_t type, std::span<const uint8_t> body) {
-  Bytes message(kMessageHeaderBytes);
-  message[0] = type;
-  for (std::size_t i = 0; i < 4; ++i) message[1 + i] = static_cast<uint8_t>(body.size() >> (8 * i));
-  message.insert(message.end(), body.begin(), body.end());
-  write_queue_.push_back(std::move(message));
+  write_queue_.push_back(encode_spi_socket_message(type, body));
   if (!writing_) start_write();
 }
 

@@ -5,7 +5,8 @@
 // had armed when chip select was asserted. Transfer bytes: link/spi_framing.hpp.
 //
 // The slave listens on socket_path (created at construction, removed at close; one master); the
-// master connects to it. Socket messages: type (u8), length (u32 little-endian), body:
+// master connects to it. Socket messages (link/spi_socket_wire.hpp): type (u8), length (u32
+// little-endian), body:
 //   0x01 SELECT    master -> slave, empty: chip select asserted, the transfer starts
 //   0x02 DESELECT  master -> slave, transfer_bytes MOSI bytes: the transfer ended
 //   0x03 MISO      slave -> master, transfer_bytes: the armed reply, sent when SELECT arrives
@@ -39,6 +40,7 @@
 
 #include "link/message_inbox.hpp"
 #include "link/spi_framing.hpp"
+#include "link/spi_socket_wire.hpp"
 #include "link/transport.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -61,6 +63,10 @@ struct SpiTransportConfig {
   std::size_t max_queued_messages = 1024;  ///< received, not yet taken; beyond: dropped, failed
   SpiTransferCallback on_transfer{};       ///< optional
 };
+
+/// Throws std::invalid_argument naming the first bad field (empty socket_path, sck_hz <= 0,
+/// negative or non-finite times, transfer_bytes outside 9..65543).
+void validate(const SpiTransportConfig& config);
 
 /// The link model of these transfers: header_bytes = 8 on every transfer, no length header,
 /// the chip-select times and the gap in seconds.
@@ -140,7 +146,7 @@ class SpiTransportBase : public Transport {
   std::deque<PendingSend> sends_;  ///< in segmenter order
   SpiReassembler reassembler_;
   std::vector<uint8_t> read_buffer_;
-  std::vector<uint8_t> rx_;  ///< socket bytes not yet parsed
+  SpiSocketDecoder decoder_;  ///< socket bytes -> messages
   std::deque<Bytes> write_queue_;
   bool writing_ = false;
   MessageInbox inbox_;
