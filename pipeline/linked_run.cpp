@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <limits>
+#include <optional>
+#include <stdexcept>
 
 #include "common/error.hpp"
 #include "protocol/codec.hpp"
@@ -126,48 +128,50 @@ void LinkedRun::run_on(Side side, double t_arrival_s, Work&& work) {
 void LinkedRun::send(Side from, double t_ready_s, std::vector<coprocessor::Bytes> messages) {
   const auto end = from == Side::kHost ? sim_link::End::kHost : sim_link::End::kCoprocessor;
   for (auto& bytes : messages) {
-    const sim_link::Delivery d = link_.send(end, bytes.size(), t_ready_s);
-    ++totals_.messages;
-    totals_.message_bytes += bytes.size();
-    totals_.wire_bits += d.wire_bits;
-    totals_.frames += d.frames;
-    totals_.error_frames += d.error_frames;
-    if (d.lost) {  // the receiver dropped it (CAN loss): it never arrives
-      ++totals_.messages_lost;
-      continue;
-    }
-    const protocol::Header h = header_of(bytes);
-    if (from == Side::kCoprocessor && carries_scan(h.type)) {
-      LinkedScan& scan = scans_[h.scan_id];
-      scan.wire_bits = d.wire_bits;
-      scan.frames = d.frames;
-      scan.link_s = d.t_delivered_s - t_ready_s;
-      timelines_[h.scan_id].delivered_s = d.t_delivered_s;
-    }
-    in_flight_.push({d.t_delivered_s, order_++,
-                     from == Side::kHost ? Side::kCoprocessor : Side::kHost, std::move(bytes)});
+    // Ready when the work ended, which may be after what the link has run to: it starts then.
+    const uint64_t tag = next_tag_++;
+    link_.submit(end, bytes.size(), t_ready_s, tag);
+    in_flight_.emplace(tag, InFlight{from, std::move(bytes)});
   }
 }
 
 void LinkedRun::deliver_until(double t_s) {
-  while (!in_flight_.empty() && in_flight_.top().t_delivered_s <= t_s) {
-    InFlight message = in_flight_.top();
-    in_flight_.pop();
-    now_s_ = std::max(now_s_, message.t_delivered_s);
-    handle_delivery(std::move(message));
+  while (const std::optional<double> next_s = link_.next_event_s()) {
+    if (*next_s > t_s) break;
+    for (const sim_link::Delivery& d : link_.advance_to(*next_s)) handle_delivery(d);
   }
 }
 
-void LinkedRun::handle_delivery(InFlight message) {
-  if (message.to == Side::kCoprocessor) {
-    run_on(Side::kCoprocessor, message.t_delivered_s,
+void LinkedRun::handle_delivery(const sim_link::Delivery& d) {
+  const auto it = in_flight_.find(d.tag);
+  if (it == in_flight_.end()) throw std::logic_error("LinkedRun: a delivery of no message sent");
+  InFlight message = std::move(it->second);
+  in_flight_.erase(it);
+  ++totals_.messages;
+  totals_.message_bytes += message.bytes.size();
+  totals_.wire_bits += d.wire_bits;
+  totals_.frames += d.frames;
+  totals_.error_frames += d.error_frames;
+  if (d.lost) {  // the receiver dropped it (CAN loss): it never arrives
+    ++totals_.messages_lost;
+    return;
+  }
+  const protocol::Header h = header_of(message.bytes);
+  if (message.from == Side::kCoprocessor && carries_scan(h.type)) {
+    LinkedScan& scan = scans_[h.scan_id];
+    scan.wire_bits = d.wire_bits;
+    scan.frames = d.frames;
+    scan.link_s = d.t_delivered_s - d.t_ready_s;
+    timelines_[h.scan_id].delivered_s = d.t_delivered_s;
+  }
+  now_s_ = std::max(now_s_, d.t_delivered_s);
+  if (message.from == Side::kHost) {
+    run_on(Side::kCoprocessor, d.t_delivered_s,
            [&] { return coprocessor_->on_message(message.bytes); });
   } else if (split_host_) {
-    run_on(Side::kHost, message.t_delivered_s,
-           [&] { return split_host_->on_message(message.bytes); });
+    run_on(Side::kHost, d.t_delivered_s, [&] { return split_host_->on_message(message.bytes); });
   } else {
-    run_on(Side::kHost, message.t_delivered_s,
-           [&] { return central_host_->on_message(message.bytes); });
+    run_on(Side::kHost, d.t_delivered_s, [&] { return central_host_->on_message(message.bytes); });
   }
 }
 
@@ -194,7 +198,7 @@ void LinkedRun::add(const common::SensorEvent& event) {
 }
 
 void LinkedRun::finish() {
-  deliver_until(std::numeric_limits<double>::infinity());
+  deliver_until(std::numeric_limits<double>::infinity());  // the link drains
   if (central_host_) {
     run_on(Side::kHost, busy_until_s_[1], [&] {
       central_host_->finish();

@@ -3,7 +3,6 @@
 #include <cstdint>
 #include <map>
 #include <memory>
-#include <queue>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -85,6 +84,11 @@ struct LinkTotals {
 /// is delayed by the link's bit-time model; each processor works one thing at a time, for as long
 /// as the work really took (or instantly). Sensor events arrive at their stamps: IMU at the host,
 /// scans at the co-processor. Deterministic results: they do not depend on the compute times.
+/// The link runs event driven in time order: before a sensor event at t it is advanced event by
+/// event up to t, and each delivery's node work runs (submitting its replies, ready at the
+/// work's end) before the link goes on; finish() drains it. Both ends' messages share the medium
+/// as the link model does (sim_link::VirtualLink: CAN frames interleave by arbitration, SPI
+/// transfers carry both directions), whatever order the nodes produced them in.
 class LinkedRun {
  public:
   LinkedRun(const LinkedRunConfig& config, StageClock wall_clock);
@@ -108,14 +112,10 @@ class LinkedRun {
 
  private:
   enum class Side { kCoprocessor, kHost };
+  /// A message on the link (submitted, not yet delivered), by its link tag.
   struct InFlight {
-    double t_delivered_s = 0;
-    uint64_t order = 0;
-    Side to = Side::kHost;
+    Side from = Side::kCoprocessor;
     coprocessor::Bytes bytes;
-    bool operator>(const InFlight& o) const {
-      return t_delivered_s != o.t_delivered_s ? t_delivered_s > o.t_delivered_s : order > o.order;
-    }
   };
   struct Timeline {
     double t_k_s = 0, ready_s = 0, delivered_s = 0, host_done_s = -1, cop_done_s = -1;
@@ -125,8 +125,10 @@ class LinkedRun {
   template <typename Work>
   void run_on(Side side, double t_arrival_s, Work&& work);
   void send(Side from, double t_ready_s, std::vector<coprocessor::Bytes> messages);
+  /// Runs the link event by event up to t_s, handling each delivery (whose node work may submit
+  /// new messages) before going on.
   void deliver_until(double t_s);
-  void handle_delivery(InFlight message);
+  void handle_delivery(const sim_link::Delivery& delivery);
   /// Takes both nodes' new reports; `done_s` is when the work that produced them ended.
   void collect_reports(double done_s);
 
@@ -136,8 +138,8 @@ class LinkedRun {
   std::unique_ptr<host::HostNode> split_host_;
   std::unique_ptr<CentralHost> central_host_;
   sim_link::VirtualLink link_;
-  std::priority_queue<InFlight, std::vector<InFlight>, std::greater<>> in_flight_;
-  uint64_t order_ = 0;
+  std::map<uint64_t, InFlight> in_flight_;  ///< by link tag
+  uint64_t next_tag_ = 0;
   bool started_ = false;
   int64_t t0_ns_ = 0;
   double now_s_ = 0;
