@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <stdexcept>
 
 #include "coprocessor/undistort.hpp"
 #include "coprocessor/voxel_downsample.hpp"
@@ -50,10 +51,27 @@ RqMeasurement rq_measurement(const PlaneMatch& match, const protocol::Quantizer&
 
 }  // namespace
 
+std::string_view to_string(AbandonReason reason) {
+  switch (reason) {
+    case AbandonReason::kNoPoseResponse:
+      return "no_pose_response";
+    case AbandonReason::kNoStateUpdate:
+      return "no_state_update";
+    case AbandonReason::kPendingLimit:
+      return "pending_limit";
+    case AbandonReason::kRunEnded:
+      return "run_ended";
+  }
+  return "unknown";
+}
+
 Coprocessor::Coprocessor(const CoprocessorConfig& config, Clock clock)
     : config_(config), clock_(std::move(clock)), map_(config.map), associator_(config.association) {
   protocol::Quantizer validate(config.quantizer);  // throws on bad parameters
   (void)validate;
+  if (config.max_pending_scans < 1) {
+    throw std::invalid_argument("CoprocessorConfig.max_pending_scans = 0: must be at least 1");
+  }
 }
 
 Bytes Coprocessor::encode(protocol::Body body, uint32_t scan_id) {
@@ -72,8 +90,30 @@ std::vector<Bytes> Coprocessor::on_scan(const common::LidarScan& scan) {
   if (config_.mode == FrontEndMode::kScanCodec) return {process_scan_codec(pending)};
   pending_.push_back(std::move(pending));
   std::vector<Bytes> out{encode(protocol::PoseRequest{scan.end}, pending_.back().scan_id)};
+  while (pending_.size() > config_.max_pending_scans) {
+    abandon_front(
+        AbandonReason::kPendingLimit,
+        fmt::format("more than {} scans waiting for the host", config_.max_pending_scans));
+  }
   for (auto& bytes : advance()) out.push_back(std::move(bytes));
   return out;
+}
+
+void Coprocessor::abandon_front(AbandonReason reason, std::string why) {
+  const PendingScan& front = pending_.front();
+  abandoned_.push_back({front.scan_id, front.scan.end, reason});
+  ++scans_abandoned_;
+  last_abandoned_ = fmt::format("co-processor: scan {} abandoned ({}): {}", front.scan_id,
+                                to_string(reason), why);
+  // Its measurements' report and points are never inserted; the next scan's overwrite them.
+  if (front.measurements_sent) current_report_.reset();
+  pending_.pop_front();
+}
+
+void Coprocessor::abandon_pending() {
+  while (!pending_.empty()) {
+    abandon_front(AbandonReason::kRunEnded, "the run ended while it waited for the host");
+  }
 }
 
 void Coprocessor::reject(std::string error) {
@@ -105,7 +145,15 @@ std::vector<Bytes> Coprocessor::on_message(std::span<const uint8_t> bytes) {
           fmt::format("co-processor: POSE_RESPONSE for unknown scan {}", message.header.scan_id));
       return {};
     }
-    it->pose = *pose;
+    // The host answers in order: it is done with every earlier scan.
+    const uint32_t scan_id = it->scan_id;
+    while (pending_.front().scan_id != scan_id) {
+      const bool sent = pending_.front().measurements_sent;
+      abandon_front(sent ? AbandonReason::kNoStateUpdate : AbandonReason::kNoPoseResponse,
+                    fmt::format("the host answered scan {} {}", message.header.scan_id,
+                                sent ? "before its STATE_UPDATE" : "without answering it"));
+    }
+    pending_.front().pose = *pose;
     return advance();
   }
   if (const auto* state = std::get_if<protocol::StateUpdate>(&message.body)) {
@@ -282,6 +330,12 @@ Bytes Coprocessor::process_scan_codec(PendingScan& pending) {
 std::vector<CoprocessorScanReport> Coprocessor::take_reports() {
   std::vector<CoprocessorScanReport> out;
   out.swap(reports_);
+  return out;
+}
+
+std::vector<AbandonedScan> Coprocessor::take_abandoned() {
+  std::vector<AbandonedScan> out;
+  out.swap(abandoned_);
   return out;
 }
 

@@ -7,6 +7,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "common/sensor_data.hpp"
@@ -40,6 +41,29 @@ struct CoprocessorConfig {
   protocol::QuantizerParams quantizer;
   RqResampleConfig resample;
   protocol::ScanCodecConfig scan_codec;  ///< kScanCodec only
+  /// Split mode: the most scans held waiting for the host (a dead host must not make the
+  /// co-processor keep every LiDAR scan); beyond it the oldest is abandoned. At least 1.
+  std::size_t max_pending_scans = 32;
+};
+
+/// Why the co-processor gave up on a scan (split mode). Abandoned scans are never inserted into
+/// the map, so the map holds exactly the scans whose STATE_UPDATE arrived.
+enum class AbandonReason {
+  kNoPoseResponse,  ///< the host answered a later scan first: the POSE_REQUEST or POSE_RESPONSE
+                    ///< was lost
+  kNoStateUpdate,   ///< the host answered a later scan after the MEASUREMENTS went out: they
+                    ///< were lost or timed out at the host, or the STATE_UPDATE was lost
+  kPendingLimit,    ///< more than max_pending_scans scans were waiting for the host
+  kRunEnded,        ///< still waiting when the driver ended the run (abandon_pending())
+};
+
+std::string_view to_string(AbandonReason reason);
+
+/// A scan the co-processor gave up on.
+struct AbandonedScan {
+  uint32_t scan_id = 0;
+  common::Stamp t_k;
+  AbandonReason reason = AbandonReason::kNoPoseResponse;
 };
 
 /// Wall time per stage of one scan [ms], from the clock the driver supplies.
@@ -71,10 +95,18 @@ using Clock = std::function<double()>;
 ///    downsampled scan with its map (5-NN, plane fit), buckets by rQ vector, resamples, quantizes,
 ///    group-encodes and sends MEASUREMENTS;
 /// 3. on STATE_UPDATE it inserts the scan into the map with the corrected pose.
-/// Scans are processed in order; a pose response for the next scan is held until the current
-/// scan's state update. In kScanCodec mode it only preprocesses, encodes and sends SCAN_DATA.
-/// Nothing is sent before the host acknowledged the handshake (it does once its IMU is
+/// Scans are processed in order. In kScanCodec mode it only preprocesses, encodes and sends
+/// SCAN_DATA. Nothing is sent before the host acknowledged the handshake (it does once its IMU is
 /// initialized): scans that end earlier are dropped and counted.
+///
+/// Loss recovery (no clock: the host's answers drive it). The host answers the requests in order,
+/// one at a time, and sends scan k's STATE_UPDATE before the POSE_RESPONSE of any later scan. So
+/// a POSE_RESPONSE for scan j says the host is done with every earlier scan: each pending scan
+/// with an id below j is abandoned (its POSE_REQUEST, POSE_RESPONSE, MEASUREMENTS or STATE_UPDATE
+/// was lost, or the host timed it out), counted once (scans_abandoned(), take_abandoned()) and not
+/// inserted into the map, which so stays consistent with the host's posteriors; then j is
+/// processed. More than config.max_pending_scans waiting scans: the oldest is abandoned. A
+/// message for an abandoned scan that still arrives is rejected and counted.
 class Coprocessor {
  public:
   explicit Coprocessor(const CoprocessorConfig& config, Clock clock = {});
@@ -86,13 +118,23 @@ class Coprocessor {
   /// A message from the host. Malformed or unexpected messages are counted and ignored.
   std::vector<Bytes> on_message(std::span<const uint8_t> bytes);
 
-  /// Reports of the scans whose measurements were sent, since the last call.
+  /// Reports of the scans inserted into the map (or sent, kScanCodec), since the last call.
   std::vector<CoprocessorScanReport> take_reports();
+  /// The scans abandoned since the last call, in id order.
+  std::vector<AbandonedScan> take_abandoned();
+  /// Abandons every scan still waiting for the host (kRunEnded): for a driver that ends the run,
+  /// so that every scan ends inserted or abandoned.
+  void abandon_pending();
 
   bool linked() const { return linked_; }
   int64_t scans_before_link() const { return scans_before_link_; }
   int64_t rejected_messages() const { return rejected_messages_; }
   const std::string& last_error() const { return last_error_; }
+  /// Scans abandoned so far (each once), and what the last one was.
+  int64_t scans_abandoned() const { return scans_abandoned_; }
+  const std::string& last_abandoned() const { return last_abandoned_; }
+  /// Scans waiting for the host (split mode).
+  std::size_t pending_scans() const { return pending_.size(); }
   const LocalMap& map() const { return map_; }
   const CoprocessorConfig& config() const { return config_; }
 
@@ -113,6 +155,8 @@ class Coprocessor {
   Bytes process_scan_codec(PendingScan& pending);
   void insert_scan(const Eigen::Isometry3d& T_world_body);
   void reject(std::string error);
+  /// Abandons the front pending scan.
+  void abandon_front(AbandonReason reason, std::string why);
   double now() const { return clock_ ? clock_() : 0.0; }
 
   CoprocessorConfig config_;
@@ -130,6 +174,9 @@ class Coprocessor {
   int64_t scans_before_link_ = 0;
   int64_t rejected_messages_ = 0;
   std::string last_error_;
+  std::vector<AbandonedScan> abandoned_;
+  int64_t scans_abandoned_ = 0;
+  std::string last_abandoned_;
 };
 
 }  // namespace qlio::coprocessor

@@ -2,6 +2,9 @@
 
 #include <fmt/format.h>
 
+#include <cmath>
+#include <stdexcept>
+
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
 
@@ -32,7 +35,12 @@ std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measureme
 }
 
 HostNode::HostNode(const HostNodeConfig& config, Clock clock)
-    : config_(config), clock_(std::move(clock)), filter_(config.estimator) {}
+    : config_(config), clock_(std::move(clock)), filter_(config.estimator) {
+  if (!(config.measurement_timeout_s > 0.0) || !std::isfinite(config.measurement_timeout_s)) {
+    throw std::invalid_argument(fmt::format(
+        "HostNodeConfig.measurement_timeout_s = {}: must be > 0 s", config.measurement_timeout_s));
+  }
+}
 
 Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
   return protocol::encode(protocol::make_message(std::move(body), seq_++, scan_id),
@@ -42,6 +50,19 @@ Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
 void HostNode::reject(std::string error) {
   ++rejected_messages_;
   last_error_ = std::move(error);
+}
+
+bool HostNode::past_deadline(common::Stamp t_k) const {
+  return filter_.live_stamp().sec_since(t_k) > config_.measurement_timeout_s;
+}
+
+void HostNode::time_out(const Request& request, bool answered) {
+  ++scans_timed_out_;
+  last_timed_out_id_ = request.scan_id;
+  last_timeout_ = fmt::format(
+      "host: scan {} given up: {} by {:.3f} s of IMU past its end (measurement_timeout_s {})",
+      request.scan_id, answered ? "no MEASUREMENTS" : "its turn came",
+      filter_.live_stamp().sec_since(request.t_k), config_.measurement_timeout_s);
 }
 
 std::vector<Bytes> HostNode::on_imu(const common::ImuSample& sample) {
@@ -56,11 +77,19 @@ std::vector<Bytes> HostNode::answer_ready() {
     out.push_back(encode(protocol::Handshake{*params_}, 0));
     acked_ = true;
   }
+  if (awaiting_ && past_deadline(awaiting_->t_k)) {
+    time_out(*awaiting_, true);
+    awaiting_.reset();
+  }
   while (!awaiting_ && !requests_.empty()) {
     const Request request = requests_.front();
     const std::optional<Belief> prior = filter_.prior_at(request.t_k);
     if (!prior && request.t_k > filter_.live_stamp()) break;  // the IMU has not reached t_k yet
     requests_.pop_front();
+    if (past_deadline(request.t_k)) {  // its MEASUREMENTS would time out at once
+      time_out(request, false);
+      continue;
+    }
     protocol::PoseResponse response;
     response.t_k = request.t_k;
     // A request older than the filter can update (before its last update or its IMU window) is
@@ -123,7 +152,9 @@ Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t
   const auto& measurements = std::get<protocol::Measurements>(message.body);
   if (!awaiting_ || awaiting_->scan_id != message.header.scan_id ||
       awaiting_->t_k != measurements.t_k) {
-    reject(fmt::format("host: MEASUREMENTS for unexpected scan {}", message.header.scan_id));
+    const bool timed_out = last_timed_out_id_ == message.header.scan_id;
+    reject(fmt::format("host: MEASUREMENTS for unexpected scan {}{}", message.header.scan_id,
+                       timed_out ? " (given up: measurement_timeout_s)" : ""));
     return {};
   }
   HostScanReport report;

@@ -24,6 +24,11 @@ struct HostNodeConfig {
   QuantizedUpdateConfig update;
   /// LiDAR -> body (IMU) extrinsic, fixed: p_body = T_body_lidar * p_lidar.
   Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
+  /// How long past a scan's end t_k, in IMU data time (the host's live IMU stamp), the host waits
+  /// for that scan's MEASUREMENTS before it gives up on the scan and answers the next request
+  /// [s]. Below the filter's re-propagation window (1 s, HostFilter max_delay_s), beyond which
+  /// the update could not be applied anyway. Must be > 0.
+  double measurement_timeout_s = 0.5;
 };
 
 /// What happened to one scan on the host.
@@ -48,6 +53,14 @@ std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measureme
 /// POSE_REQUEST(t_k) in order as soon as its IMU has passed t_k and the previous scan's update is
 /// applied; applies MEASUREMENTS at t_k with the quantized MAP update and re-propagates the IMU
 /// received since (HostFilter), then sends STATE_UPDATE. IMU handling never waits on the link.
+///
+/// Loss recovery (in data time, no clock): while it awaits scan k's MEASUREMENTS, once its live
+/// IMU stamp is past t_k + config.measurement_timeout_s it gives scan k up (the POSE_RESPONSE or
+/// the MEASUREMENTS was lost, or they come too late), counts it (scans_timed_out()) and answers
+/// the next request; a request whose deadline has already passed when its turn comes is given up
+/// the same way, unanswered. MEASUREMENTS that still arrive for a given-up scan are rejected and
+/// counted. The co-processor learns it from the next POSE_RESPONSE (Coprocessor: the host is done
+/// with every scan before the one it answers).
 class HostNode {
  public:
   using Clock = std::function<double()>;
@@ -63,6 +76,9 @@ class HostNode {
   bool linked() const { return acked_; }
   int64_t rejected_messages() const { return rejected_messages_; }
   const std::string& last_error() const { return last_error_; }
+  /// Scans given up for their MEASUREMENTS (each once), and what the last one was.
+  int64_t scans_timed_out() const { return scans_timed_out_; }
+  const std::string& last_timeout() const { return last_timeout_; }
 
  private:
   struct Request {
@@ -75,6 +91,9 @@ class HostNode {
   std::vector<Bytes> answer_ready();
   Bytes apply_measurements(const protocol::Message& message, std::size_t bytes, double decode_s);
   void reject(std::string error);
+  /// Whether the measurement deadline of a scan ending at t_k has passed (live IMU stamp).
+  bool past_deadline(common::Stamp t_k) const;
+  void time_out(const Request& request, bool answered);
   double now() const { return clock_ ? clock_() : 0.0; }
 
   HostNodeConfig config_;
@@ -89,6 +108,9 @@ class HostNode {
   std::vector<HostScanReport> reports_;
   int64_t rejected_messages_ = 0;
   std::string last_error_;
+  int64_t scans_timed_out_ = 0;
+  std::string last_timeout_;
+  std::optional<uint32_t> last_timed_out_id_;
 };
 
 }  // namespace qlio::host

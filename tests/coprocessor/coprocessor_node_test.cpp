@@ -6,9 +6,13 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <deque>
 #include <functional>
 #include <map>
+#include <memory>
+#include <optional>
 #include <random>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -18,6 +22,7 @@
 #include "coprocessor/preprocess.hpp"
 #include "coprocessor/undistort.hpp"
 #include "coprocessor/voxel_downsample.hpp"
+#include "host/host_node.hpp"
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
 #include "protocol/scan_codec.hpp"
@@ -339,7 +344,7 @@ TEST_F(CoprocessorRoom, PoseRequestMeasurementsStateUpdateInOrder) {
   EXPECT_EQ(node.map().point_count(), 0u);
   EXPECT_TRUE(node.take_reports().empty()) << "the report comes with the state update";
 
-  // Scan 2 before scan 1's state update: its request goes out, its response is held.
+  // Scan 2 before scan 1's state update: its request goes out, scan 1 still waits.
   out = node.on_scan(scan2_);
   ASSERT_EQ(out.size(), 1u);
   m = decoded(out[0], params());
@@ -347,12 +352,12 @@ TEST_F(CoprocessorRoom, PoseRequestMeasurementsStateUpdateInOrder) {
   EXPECT_EQ(std::get<protocol::PoseRequest>(m.body).t_k, scan2_.end);
   const uint32_t id2 = m.header.scan_id;
   EXPECT_NE(id2, id1);
-  EXPECT_TRUE(node.on_message(host_message(response2(), id2, params())).empty()) << "held";
-  EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+  EXPECT_EQ(node.pending_scans(), 2u);
 
-  // Scan 1's state update: the map gets scan 1's downsampled points, and the held response of
-  // scan 2 is processed now.
+  // Scan 1's state update: the map gets scan 1's downsampled points; nothing to send yet.
   out = node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id1, params()));
+  EXPECT_TRUE(out.empty());
+  EXPECT_EQ(node.pending_scans(), 1u);
   const std::size_t down1 = front_end(scan1_, response1()).size();
   ASSERT_GT(down1, 1000u);
   EXPECT_EQ(node.map().point_count(), down1);
@@ -370,6 +375,9 @@ TEST_F(CoprocessorRoom, PoseRequestMeasurementsStateUpdateInOrder) {
   EXPECT_EQ(reports[0].message_bytes, measurements1_bytes);
   EXPECT_TRUE(node.take_reports().empty());
 
+  // Scan 2's response: its MEASUREMENTS.
+  out = node.on_message(host_message(response2(), id2, params()));
+  EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
   ASSERT_EQ(out.size(), 1u);
   m = decoded(out[0], params());
   ASSERT_EQ(m.header.type, MessageType::kMeasurements);
@@ -390,6 +398,9 @@ TEST_F(CoprocessorRoom, PoseRequestMeasurementsStateUpdateInOrder) {
   EXPECT_EQ(reports[0].map_points, node.map().point_count());
   EXPECT_EQ(reports[0].map_points, down1 + reports[0].points_inserted);
   EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+  EXPECT_EQ(node.scans_abandoned(), 0);
+  EXPECT_TRUE(node.take_abandoned().empty());
+  EXPECT_EQ(node.pending_scans(), 0u);
 }
 
 TEST_F(CoprocessorRoom, QuantizedMeasurementsMatchAnIndependentRecomputation) {
@@ -612,6 +623,329 @@ TEST_F(CoprocessorRoom, MalformedAndUnexpectedMessagesAreRejectedWithoutEffect) 
   EXPECT_EQ(node.rejected_messages(), rejected);
   EXPECT_EQ(node.map().point_count(), front_end(scan1_, response1()).size());
   EXPECT_EQ(node.take_reports().size(), 1u);
+}
+
+TEST_F(CoprocessorRoom, APoseResponseAbandonsEveryEarlierScan) {
+  Coprocessor node(config_);
+  node.on_message(ack());
+  // Scan 1 got no answer (its request or response was lost); the host answers scan 2.
+  const uint32_t id1 = decoded(node.on_scan(scan1_).at(0), params()).header.scan_id;
+  const uint32_t id2 = decoded(node.on_scan(scan2_).at(0), params()).header.scan_id;
+  std::vector<Bytes> out = node.on_message(host_message(response2(), id2, params()));
+  ASSERT_EQ(out.size(), 1u);
+  protocol::Message m = decoded(out[0], params());
+  EXPECT_EQ(m.header.type, MessageType::kMeasurements);
+  EXPECT_EQ(m.header.scan_id, id2);
+  EXPECT_TRUE(std::get<protocol::Measurements>(m.body).groups.empty()) << "scan 1 is not mapped";
+  EXPECT_EQ(node.scans_abandoned(), 1);
+  std::vector<AbandonedScan> abandoned = node.take_abandoned();
+  ASSERT_EQ(abandoned.size(), 1u);
+  EXPECT_EQ(abandoned[0].scan_id, id1);
+  EXPECT_EQ(abandoned[0].t_k, kT1);
+  EXPECT_EQ(abandoned[0].reason, AbandonReason::kNoPoseResponse);
+  EXPECT_NE(node.last_abandoned().find("no_pose_response"), std::string::npos)
+      << node.last_abandoned();
+  EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+  // Scan 1's response or state update after all: rejected, never inserted.
+  EXPECT_TRUE(node.on_message(host_message(response1(), id1, params())).empty());
+  EXPECT_TRUE(
+      node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id1, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), 2);
+  EXPECT_EQ(node.map().point_count(), 0u);
+  // Scan 2 goes on.
+  EXPECT_TRUE(node.on_message(host_message(protocol::StateUpdate{kT2, T1_ * T_rel_}, id2, params()))
+                  .empty());
+  const std::vector<CoprocessorScanReport> reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].scan_id, id2);
+  EXPECT_EQ(node.map().point_count(), reports[0].points_inserted);
+  EXPECT_EQ(node.scans_abandoned(), 1);
+  EXPECT_EQ(node.pending_scans(), 0u);
+}
+
+TEST_F(CoprocessorRoom, AScanWhoseStateUpdateDoesNotComeIsAbandonedUnmapped) {
+  Coprocessor node(config_);
+  node.on_message(ack());
+  const uint32_t id1 = decoded(node.on_scan(scan1_).at(0), params()).header.scan_id;
+  ASSERT_EQ(node.on_message(host_message(response1(), id1, params())).size(), 1u);
+  const uint32_t id2 = decoded(node.on_scan(scan2_).at(0), params()).header.scan_id;
+  // Scan 1's STATE_UPDATE was lost (or the host timed its MEASUREMENTS out): scan 2 is answered.
+  const std::vector<Bytes> out = node.on_message(host_message(response2(), id2, params()));
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_TRUE(std::get<protocol::Measurements>(decoded(out[0], params()).body).groups.empty());
+  const std::vector<AbandonedScan> abandoned = node.take_abandoned();
+  ASSERT_EQ(abandoned.size(), 1u);
+  EXPECT_EQ(abandoned[0].scan_id, id1);
+  EXPECT_EQ(abandoned[0].reason, AbandonReason::kNoStateUpdate);
+  EXPECT_TRUE(node.take_reports().empty()) << "scan 1's report is never produced";
+  EXPECT_TRUE(
+      node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, id1, params())).empty());
+  EXPECT_EQ(node.rejected_messages(), 1);
+  EXPECT_EQ(node.map().point_count(), 0u);
+}
+
+TEST_F(CoprocessorRoom, PendingScansAreBoundedAndAbandonedOldestFirst) {
+  config_.max_pending_scans = 4;
+  Coprocessor node(config_);
+  node.on_message(ack());
+  std::vector<uint32_t> ids;
+  for (int i = 0; i < 10; ++i) {
+    const std::vector<Bytes> out = node.on_scan(i % 2 == 0 ? scan1_ : scan2_);
+    ASSERT_EQ(out.size(), 1u) << "the request";
+    ids.push_back(decoded(out[0], params()).header.scan_id);
+    EXPECT_EQ(node.pending_scans(), std::min<std::size_t>(i + 1, 4));
+  }
+  std::vector<AbandonedScan> abandoned = node.take_abandoned();
+  ASSERT_EQ(abandoned.size(), 6u);
+  for (std::size_t i = 0; i < abandoned.size(); ++i) {
+    EXPECT_EQ(abandoned[i].scan_id, ids[i]);
+    EXPECT_EQ(abandoned[i].reason, AbandonReason::kPendingLimit);
+  }
+  // The newest four still wait: the host may answer the newest.
+  node.abandon_pending();
+  abandoned = node.take_abandoned();
+  ASSERT_EQ(abandoned.size(), 4u);
+  for (std::size_t i = 0; i < abandoned.size(); ++i) {
+    EXPECT_EQ(abandoned[i].scan_id, ids[6 + i]);
+    EXPECT_EQ(abandoned[i].reason, AbandonReason::kRunEnded);
+  }
+  EXPECT_EQ(node.scans_abandoned(), 10);
+  EXPECT_EQ(node.pending_scans(), 0u);
+  EXPECT_EQ(node.map().point_count(), 0u);
+
+  config_.max_pending_scans = 0;
+  EXPECT_THROW(Coprocessor bad(config_), std::invalid_argument);
+}
+
+// ---------------------------------------------------------------------------------------------
+// A real Coprocessor and a real HostNode wired together, the test's link between them dropping
+// chosen messages. The sensor rests in the room (body at the host's world origin: a static,
+// gravity-aligned start), IMU at 200 Hz, a scan every 100 ms on an IMU stamp. Delivery is
+// instantaneous and in order.
+
+constexpr int64_t kImuPeriod_ns = 5'000'000;
+constexpr int kSamplesPerScan = static_cast<int>(kScanPeriod_ns / kImuPeriod_ns);
+const Stamp kImuStart = Stamp::from_ns(100'000'000'000);
+
+struct Dropped {
+  MessageType type;
+  uint32_t scan_id;
+};
+
+class WiredNodes : public CoprocessorRoom {
+ protected:
+  using Drop = std::function<bool(const protocol::Header&)>;
+
+  WiredNodes() {
+    host_config_.T_body_lidar = config_.T_body_lidar;
+    const Eigen::Isometry3d T_world_lidar = config_.T_body_lidar;
+    scan_ = make_scan(room_points(0.3, 0.1, 0.5, 3), kT1, [&](double) { return T_world_lidar; });
+  }
+
+  /// Runs `scans` scans (the first at 0.2 s, after the IMU initialization) and `tail_s` of IMU
+  /// after the last, dropping the messages `drop` selects (never the handshakes).
+  void run(int scans, double tail_s, const Drop& drop) {
+    cop_ = std::make_unique<Coprocessor>(config_);
+    host_ = std::make_unique<host::HostNode>(host_config_);
+    deliver(true, {cop_->handshake()}, drop);
+    const int first = 2 * kSamplesPerScan;
+    const int last = first + (scans - 1) * kSamplesPerScan;
+    const int end = last + static_cast<int>(tail_s * 1e9 / kImuPeriod_ns);
+    for (int i = 0; i <= end; ++i) {
+      common::ImuSample imu;
+      imu.stamp = kImuStart.plus_ns(i * kImuPeriod_ns);
+      imu.acc_mps2 = {0.0, 0.0, 9.81};
+      deliver(false, host_->on_imu(imu), drop);
+      if (i >= first && i <= last && (i - first) % kSamplesPerScan == 0) {
+        common::LidarScan scan = scan_;
+        scan.end = imu.stamp;
+        scan.start = imu.stamp.plus_ns(-kScanPeriod_ns);
+        deliver(true, cop_->on_scan(scan), drop);
+        ++scans_sent_;
+      }
+    }
+    ASSERT_TRUE(cop_->linked());
+    ASSERT_EQ(cop_->scans_before_link(), 0);
+    for (auto& r : cop_->take_reports()) inserted_.push_back(r);
+    for (auto& r : host_->take_reports()) fused_.push_back(r);
+  }
+
+  /// Delivers messages (and the answers they cause) in order; `to_host`: the co-processor sent
+  /// `messages`.
+  void deliver(bool to_host, std::vector<Bytes> messages, const Drop& drop) {
+    std::deque<std::pair<bool, Bytes>> queue;
+    for (auto& m : messages) queue.emplace_back(to_host, std::move(m));
+    while (!queue.empty()) {
+      auto [to_h, bytes] = std::move(queue.front());
+      queue.pop_front();
+      const std::optional<protocol::Header> h = protocol::decode_header(bytes);
+      ASSERT_TRUE(h);
+      if (h->type != MessageType::kHandshake && drop(*h)) {
+        dropped_.push_back({h->type, h->scan_id});
+        continue;
+      }
+      for (auto& answer : to_h ? host_->on_message(bytes) : cop_->on_message(bytes)) {
+        queue.emplace_back(!to_h, std::move(answer));
+      }
+    }
+  }
+
+  /// Drops the one message of `type` for scan `scan_id`.
+  static Drop drop_one(MessageType type, uint32_t scan_id) {
+    return [=](const protocol::Header& h) { return h.type == type && h.scan_id == scan_id; };
+  }
+
+  static std::set<uint32_t> ids_of(const auto& items) {
+    std::set<uint32_t> ids;
+    for (const auto& item : items) ids.insert(item.scan_id);
+    return ids;
+  }
+  std::set<uint32_t> all_ids() const {
+    std::set<uint32_t> ids;
+    for (uint32_t id = 1; id <= static_cast<uint32_t>(scans_sent_); ++id) ids.insert(id);
+    return ids;
+  }
+
+  /// The map holds exactly what the inserted scans' reports say they added.
+  void expect_map_of_inserted_scans() const {
+    std::size_t points = 0;
+    for (const auto& r : inserted_) points += r.points_inserted;
+    EXPECT_EQ(cop_->map().point_count(), points);
+    ASSERT_FALSE(inserted_.empty());
+    EXPECT_EQ(inserted_.back().map_points, points);
+  }
+
+  /// One lost message of `type` for scan kLost: the run goes on, the scan is counted once.
+  void run_with_one_loss(MessageType type) {
+    run(30, 1.0, drop_one(type, kLost));
+    ASSERT_EQ(dropped_.size(), 1u) << "the test's own record";
+    EXPECT_EQ(dropped_[0].type, type);
+    EXPECT_EQ(dropped_[0].scan_id, kLost);
+    EXPECT_EQ(cop_->rejected_messages(), 0) << cop_->last_error();
+    EXPECT_EQ(host_->rejected_messages(), 0) << host_->last_error();
+    EXPECT_EQ(cop_->pending_scans(), 0u);
+
+    // The co-processor: every scan inserted but the lost one, abandoned once.
+    std::set<uint32_t> others = all_ids();
+    others.erase(kLost);
+    EXPECT_EQ(ids_of(inserted_), others);
+    EXPECT_EQ(cop_->scans_abandoned(), static_cast<int64_t>(dropped_.size()));
+    const std::vector<AbandonedScan> abandoned = cop_->take_abandoned();
+    ASSERT_EQ(abandoned.size(), 1u);
+    EXPECT_EQ(abandoned[0].scan_id, kLost);
+    const bool before_measurements =
+        type == MessageType::kPoseRequest || type == MessageType::kPoseResponse;
+    EXPECT_EQ(abandoned[0].reason,
+              before_measurements ? AbandonReason::kNoPoseResponse : AbandonReason::kNoStateUpdate);
+    expect_map_of_inserted_scans();
+
+    // The host: the lost scan is fused only when just its STATE_UPDATE was lost; it waited for
+    // MEASUREMENTS in vain (timed out) when they or the POSE_RESPONSE were lost.
+    const bool host_fused = type == MessageType::kStateUpdate;
+    EXPECT_EQ(ids_of(fused_), host_fused ? all_ids() : others);
+    const bool host_waited =
+        type == MessageType::kPoseResponse || type == MessageType::kMeasurements;
+    EXPECT_EQ(host_->scans_timed_out(), host_waited ? 1 : 0) << host_->last_timeout();
+    for (const auto& r : fused_) {
+      if (r.scan_id > 1) {
+        EXPECT_TRUE(r.applied) << "scan " << r.scan_id << " fused its matches";
+      }
+    }
+  }
+
+  static constexpr uint32_t kLost = 10;
+  host::HostNodeConfig host_config_;
+  common::LidarScan scan_;
+  std::unique_ptr<Coprocessor> cop_;
+  std::unique_ptr<host::HostNode> host_;
+  int scans_sent_ = 0;
+  std::vector<Dropped> dropped_;
+  std::vector<CoprocessorScanReport> inserted_;
+  std::vector<host::HostScanReport> fused_;
+};
+
+TEST_F(WiredNodes, WithoutLossEveryScanIsFusedAndInserted) {
+  run(12, 0.3, [](const protocol::Header&) { return false; });
+  EXPECT_EQ(ids_of(inserted_), all_ids());
+  EXPECT_EQ(ids_of(fused_), all_ids());
+  EXPECT_EQ(cop_->scans_abandoned(), 0);
+  EXPECT_EQ(host_->scans_timed_out(), 0);
+  EXPECT_EQ(cop_->rejected_messages() + host_->rejected_messages(), 0);
+  expect_map_of_inserted_scans();
+}
+
+TEST_F(WiredNodes, ALostPoseRequestIsAbandonedByTheCoprocessor) {
+  run_with_one_loss(MessageType::kPoseRequest);
+}
+TEST_F(WiredNodes, ALostPoseResponseTimesOutAtTheHost) {
+  run_with_one_loss(MessageType::kPoseResponse);
+}
+TEST_F(WiredNodes, LostMeasurementsTimeOutAtTheHost) {
+  run_with_one_loss(MessageType::kMeasurements);
+}
+TEST_F(WiredNodes, ALostStateUpdateLeavesTheScanOutOfTheMap) {
+  run_with_one_loss(MessageType::kStateUpdate);
+}
+
+TEST_F(WiredNodes, RandomLossesEndEveryScanFusedOrCounted) {
+  std::mt19937 rng(20261214);
+  std::bernoulli_distribution lose(0.05);
+  run(100, 1.0, [&](const protocol::Header&) { return lose(rng); });
+  ASSERT_GE(dropped_.size(), 10u);
+  EXPECT_EQ(cop_->rejected_messages(), 0) << cop_->last_error();
+  EXPECT_EQ(host_->rejected_messages(), 0) << host_->last_error();
+
+  // The oracle: what the test dropped, per scan.
+  std::map<uint32_t, std::set<MessageType>> lost;
+  for (const Dropped& d : dropped_) lost[d.scan_id].insert(d.type);
+  for (const auto type : {MessageType::kPoseRequest, MessageType::kPoseResponse,
+                          MessageType::kMeasurements, MessageType::kStateUpdate}) {
+    EXPECT_TRUE(std::any_of(dropped_.begin(), dropped_.end(),
+                            [&](const Dropped& d) { return d.type == type; }))
+        << "the seed drops each kind: " << protocol::to_string(type);
+  }
+  // Scans still waiting at the end are the newest (nothing later was answered); the driver
+  // abandons them when the run ends.
+  const std::size_t pending = cop_->pending_scans();
+  std::vector<AbandonedScan> abandoned = cop_->take_abandoned();
+  cop_->abandon_pending();
+  for (const auto& a : cop_->take_abandoned()) {
+    EXPECT_EQ(a.reason, AbandonReason::kRunEnded);
+    EXPECT_GT(a.scan_id, static_cast<uint32_t>(scans_sent_ - pending));
+    abandoned.push_back(a);
+  }
+
+  std::set<uint32_t> expect_inserted, expect_abandoned, expect_fused;
+  int64_t expect_timed_out = 0;
+  for (const uint32_t id : all_ids()) {
+    const auto it = lost.find(id);
+    const bool pending_at_end = id > static_cast<uint32_t>(scans_sent_ - pending);
+    (it == lost.end() && !pending_at_end ? expect_inserted : expect_abandoned).insert(id);
+    const auto was_lost = [&](MessageType t) { return it != lost.end() && it->second.count(t); };
+    if (was_lost(MessageType::kPoseRequest)) continue;
+    if (was_lost(MessageType::kPoseResponse) || was_lost(MessageType::kMeasurements)) {
+      ++expect_timed_out;
+    } else {
+      expect_fused.insert(id);
+    }
+  }
+  EXPECT_EQ(ids_of(inserted_), expect_inserted);
+  EXPECT_EQ(ids_of(abandoned), expect_abandoned);
+  EXPECT_EQ(abandoned.size(), expect_abandoned.size()) << "each abandoned once";
+  EXPECT_EQ(cop_->scans_abandoned(), static_cast<int64_t>(abandoned.size()));
+  EXPECT_EQ(inserted_.size() + abandoned.size(), static_cast<std::size_t>(scans_sent_))
+      << "none vanished";
+  EXPECT_EQ(ids_of(fused_), expect_fused);
+  EXPECT_EQ(host_->scans_timed_out(), expect_timed_out);
+  for (const auto& a : abandoned) {
+    if (a.reason == AbandonReason::kRunEnded) continue;
+    const auto& types = lost.at(a.scan_id);
+    const bool before =
+        types.count(MessageType::kPoseRequest) || types.count(MessageType::kPoseResponse);
+    EXPECT_EQ(a.reason, before ? AbandonReason::kNoPoseResponse : AbandonReason::kNoStateUpdate)
+        << a.scan_id;
+  }
+  expect_map_of_inserted_scans();
 }
 
 TEST(CoprocessorScanCodec, SendsOneScanDataWithThePreprocessedPoints) {
