@@ -381,6 +381,72 @@ TEST_F(HostNodeFlow, ARequestOlderThanTheLastUpdateIsAnsweredAndItsMeasurementsR
   EXPECT_EQ(decoded(out[0], params_).header.scan_id, 3u);
 }
 
+TEST_F(HostNodeFlow, MeasurementsThatDoNotComeAreGivenUpAfterTheTimeout) {
+  config_.measurement_timeout_s = 0.1;  // 40 IMU samples at 400 Hz
+  HostNode node(config_);
+  node.on_message(handshake());
+  feed(node, 0, 100);
+  const Stamp t1 = imu_stamp(120), t2 = imu_stamp(130);
+  EXPECT_TRUE(node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_)).empty());
+  EXPECT_TRUE(node.on_message(coprocessor_message(protocol::PoseRequest{t2}, 2, params_)).empty());
+  std::vector<Bytes> out = feed(node, 101, 130);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(decoded(out[0], params_).header.scan_id, 1u);
+  // Scan 1's MEASUREMENTS never come: nothing through sample 159 (t1 + 39 samples)...
+  EXPECT_TRUE(feed(node, 131, 159).empty());
+  EXPECT_EQ(node.scans_timed_out(), 0);
+  // ...past t1 + 0.1 s scan 1 is given up and scan 2 (whose deadline is 10 samples later) answered.
+  out = feed(node, 160, 161);
+  ASSERT_EQ(out.size(), 1u);
+  protocol::Message m = decoded(out[0], params_);
+  EXPECT_EQ(m.header.type, MessageType::kPoseResponse);
+  EXPECT_EQ(m.header.scan_id, 2u);
+  EXPECT_EQ(std::get<protocol::PoseResponse>(m.body).t_k, t2);
+  EXPECT_EQ(std::get<protocol::PoseResponse>(m.body).t_prev, t2) << "no posterior yet";
+  EXPECT_EQ(node.scans_timed_out(), 1);
+  EXPECT_NE(node.last_timeout().find("scan 1"), std::string::npos) << node.last_timeout();
+  EXPECT_EQ(node.rejected_messages(), 0);
+  // Scan 1's MEASUREMENTS after all: refused and counted, no STATE_UPDATE.
+  EXPECT_TRUE(node.on_message(coprocessor_message(measurements(t1), 1, params_)).empty());
+  EXPECT_EQ(node.rejected_messages(), 1);
+  EXPECT_NE(node.last_error().find("given up"), std::string::npos) << node.last_error();
+  // Scan 2 is fused as usual.
+  out = node.on_message(coprocessor_message(measurements(t2), 2, params_));
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_EQ(decoded(out[0], params_).header.type, MessageType::kStateUpdate);
+  std::vector<HostScanReport> reports = node.take_reports();
+  ASSERT_EQ(reports.size(), 1u);
+  EXPECT_EQ(reports[0].scan_id, 2u);
+  EXPECT_TRUE(reports[0].applied);
+
+  // A request that comes when its deadline has passed (a late POSE_REQUEST) is given up
+  // unanswered; the next one is answered at once.
+  feed(node, 162, 300);
+  const Stamp t3 = imu_stamp(250), t4 = imu_stamp(290);
+  EXPECT_TRUE(node.on_message(coprocessor_message(protocol::PoseRequest{t3}, 3, params_)).empty());
+  EXPECT_EQ(node.scans_timed_out(), 2);
+  EXPECT_NE(node.last_timeout().find("scan 3"), std::string::npos) << node.last_timeout();
+  out = node.on_message(coprocessor_message(protocol::PoseRequest{t4}, 4, params_));
+  ASSERT_EQ(out.size(), 1u);
+  m = decoded(out[0], params_);
+  EXPECT_EQ(m.header.scan_id, 4u);
+  EXPECT_EQ(std::get<protocol::PoseResponse>(m.body).t_prev, t2) << "relative to scan 2";
+  EXPECT_EQ(node.scans_timed_out(), 2);
+  EXPECT_EQ(node.rejected_messages(), 1);
+}
+
+TEST_F(HostNodeFlow, TheMeasurementTimeoutMustBePositive) {
+  for (const double timeout_s : {0.0, -0.5, std::nan("")}) {
+    config_.measurement_timeout_s = timeout_s;
+    try {
+      HostNode node(config_);
+      ADD_FAILURE() << timeout_s << " accepted";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("measurement_timeout_s"), std::string::npos);
+    }
+  }
+}
+
 TEST_F(HostNodeFlow, MalformedAndEarlyMessagesAreRejectedAndCounted) {
   HostNode node(config_);
   feed(node, 0, 40);
