@@ -9,6 +9,7 @@
 #include <boost/asio/write.hpp>
 #include <deque>
 #include <optional>
+#include <stdexcept>
 #include <system_error>
 #include <utility>
 #include <vector>
@@ -52,6 +53,12 @@ class CanBusClientChannel::Impl : public std::enable_shared_from_this<Impl> {
   std::size_t batch_frames_ = 0;  ///< frames in that batch
   CanBusDeliveryRecord read_buffer_{};
   FrameInbox inbox_;
+  TxConfirmHandler tx_confirm_;
+  /// Written to the socket, their handlers waiting for the transmit window; with their frame
+  /// numbers (frames written to the socket so far, counted from 1).
+  std::deque<std::pair<uint64_t, WriteHandler>> windowed_;
+  uint64_t frames_written_ = 0;
+  uint64_t frames_confirmed_ = 0;
   std::error_code closed_;  ///< set once closed (kClosed)
   uint64_t frames_dropped_ = 0;
 
@@ -60,6 +67,8 @@ class CanBusClientChannel::Impl : public std::enable_shared_from_this<Impl> {
   void start_write();
   void on_written(const boost::system::error_code& ec);
   void on_delivery();
+  /// Completes the writes the transmit window admits now.
+  void release_window(std::error_code result);
 };
 
 void CanBusClientChannel::Impl::connect() {
@@ -106,16 +115,28 @@ void CanBusClientChannel::Impl::start_write() {
 
 void CanBusClientChannel::Impl::on_written(const boost::system::error_code& ec) {
   writing_ = false;
-  std::vector<WriteHandler> handlers;
   for (std::size_t i = 0; i < batch_frames_ && !writes_.empty(); ++i) {
-    handlers.push_back(std::move(writes_.front().handler));
+    windowed_.emplace_back(++frames_written_, std::move(writes_.front().handler));
     writes_.pop_front();
   }
   batch_frames_ = 0;
-  const std::error_code result = ec ? std::error_code(LinkErrc::kClosed) : std::error_code();
-  if (ec && !closed_) close(LinkErrc::kClosed);  // the server went away: fail the rest
-  for (WriteHandler& handler : handlers) handler(result);
+  if (ec) {
+    if (!closed_) close(LinkErrc::kClosed);  // the server went away: fail the rest
+    release_window(LinkErrc::kClosed);
+    return;
+  }
+  release_window({});
   start_write();
+}
+
+void CanBusClientChannel::Impl::release_window(std::error_code result) {
+  std::vector<WriteHandler> handlers;
+  while (!windowed_.empty() &&
+         (result || windowed_.front().first - frames_confirmed_ <= config_.tx_window_frames)) {
+    handlers.push_back(std::move(windowed_.front().second));
+    windowed_.pop_front();
+  }
+  for (WriteHandler& handler : handlers) handler(result);
 }
 
 void CanBusClientChannel::Impl::start_read() {
@@ -134,11 +155,19 @@ void CanBusClientChannel::Impl::start_read() {
 void CanBusClientChannel::Impl::on_delivery() {
   CanFrame frame;
   uint64_t t_end_ns = 0;
-  if (decode_can_bus_delivery(read_buffer_, frame, t_end_ns)) {
+  bool tx_confirm = false;
+  if (decode_can_bus_delivery(read_buffer_, frame, t_end_ns, tx_confirm)) {
     frames_dropped_ += 1;
     return;
   }
-  if (!inbox_.deliver(frame, static_cast<double>(t_end_ns) * 1e-9)) frames_dropped_ += 1;
+  const double t_s = static_cast<double>(t_end_ns) * 1e-9;
+  if (tx_confirm) {
+    frames_confirmed_ = std::min(frames_confirmed_ + 1, frames_written_);
+    if (tx_confirm_) tx_confirm_(frame, t_s);
+    if (!closed_) release_window({});
+    return;
+  }
+  if (!inbox_.deliver(frame, t_s)) frames_dropped_ += 1;
 }
 
 void CanBusClientChannel::Impl::read(ReadHandler handler) {
@@ -158,10 +187,19 @@ void CanBusClientChannel::Impl::close(std::error_code reason) {
     writes_.pop_back();
   }
   inbox_.close(reason);
+  // Written, waiting for the window: they were handed to the server, which is gone now.
+  while (!windowed_.empty()) {
+    boost::asio::post(io_,
+                      [handler = std::move(windowed_.front().second), reason] { handler(reason); });
+    windowed_.pop_front();
+  }
 }
 
 CanBusClientChannel::CanBusClientChannel(boost::asio::io_context& io, CanBusClientConfig config)
     : impl_(std::make_shared<Impl>(io, std::move(config))) {
+  if (impl_->config_.tx_window_frames == 0) {
+    throw std::invalid_argument("can bus client: tx_window_frames must be at least 1");
+  }
   impl_->connect();
   impl_->start_read();
 }
@@ -175,6 +213,11 @@ void CanBusClientChannel::async_write(const CanFrame& frame, WriteHandler handle
 void CanBusClientChannel::async_read(ReadHandler handler) { impl_->read(std::move(handler)); }
 
 void CanBusClientChannel::close() { impl_->close(LinkErrc::kClosed); }
+
+bool CanBusClientChannel::set_tx_confirm_handler(TxConfirmHandler handler) {
+  impl_->tx_confirm_ = std::move(handler);
+  return true;
+}
 
 bool CanBusClientChannel::fd_capable() const { return impl_->config_.fd_capable; }
 

@@ -19,17 +19,28 @@ struct CanBusClientConfig {
   bool fd_capable = false;
   /// Received frames not yet read; frames arriving beyond that are dropped (counted).
   std::size_t max_queued_frames = 8192;
+  /// A write completes once fewer than this many frames written before it are still waiting for
+  /// the bus (not yet confirmed by the server), like the transmit queue of a Linux CAN interface
+  /// (txqueuelen, 10 there): a sender that waits for each write cannot queue more than that
+  /// ahead of the wire (its flow control frames wait behind at most that many of its frames).
+  /// Larger than Linux's because a loaded machine delays the round trip through the server by
+  /// milliseconds, which must not idle the bus. At least 1.
+  std::size_t tx_window_frames = 32;
 };
 
 /// Not thread safe: use it from the io_context's thread. Handlers never run inside the call that
 /// starts the operation. A write completes once its record was written to the socket (the server
-/// queues it on the bus); reads complete with the frames the other nodes sent and their on-wire
-/// time t_s = the record's t_end_ns * 1e-9, seconds of the steady clock (CLOCK_MONOTONIC). The
-/// server closing the connection ends reads and writes with LinkErrc::kClosed.
+/// queues it on the bus) and fewer than tx_window_frames earlier frames wait for the bus; the
+/// transmit confirmation handler, if set, runs when the server reports the frame's end on the
+/// wire (t_s like a read's); reads complete with the frames the other nodes
+/// sent and their on-wire time t_s = the record's t_end_ns * 1e-9, seconds of the steady clock
+/// (CLOCK_MONOTONIC). The server closing the connection ends reads and writes with
+/// LinkErrc::kClosed.
 class CanBusClientChannel final : public CanChannel {
  public:
   /// Connects (synchronously) to config.socket_path. Throws std::system_error
-  /// (LinkErrc::kDeviceError) naming the path when nothing listens there.
+  /// (LinkErrc::kDeviceError) naming the path when nothing listens there, std::invalid_argument
+  /// for a tx_window_frames of 0.
   CanBusClientChannel(boost::asio::io_context& io, CanBusClientConfig config);
   ~CanBusClientChannel() override;  ///< close()
   CanBusClientChannel(const CanBusClientChannel&) = delete;
@@ -41,6 +52,7 @@ class CanBusClientChannel final : public CanChannel {
   /// std::errc::operation_in_progress if a read is already pending.
   void async_read(ReadHandler handler) override;
   void close() override;
+  bool set_tx_confirm_handler(TxConfirmHandler handler) override;  ///< true
   bool fd_capable() const override;
   std::string describe() const override;  ///< "canbus:<socket path>"
 

@@ -178,15 +178,21 @@ void CanBusServer::Impl::drop(const std::shared_ptr<Session>& session) {
 
 void CanBusServer::Impl::deliver(const RealTimeCanDelivery& d) {
   if (hook_) hook_(d);
-  if (d.lost) return;
   const CanBusDeliveryRecord record = encode_can_bus_delivery(d.frame, d.t_end_ns);
   for (auto& [node, session] : sessions_) {
-    if (node == d.node) continue;
     if (session->outbox.size() >= config_.max_queued_deliveries) {
       stats_.deliveries_dropped += 1;
       continue;
     }
-    session->outbox.push_back(record);
+    // The sender gets its transmit confirmation (its frame crossed the bus, whatever the
+    // receivers did with it); the others the frame, unless it was lost at the receivers.
+    if (node == d.node) {
+      session->outbox.push_back(encode_can_bus_delivery(d.frame, d.t_end_ns, true));
+    } else if (!d.lost) {
+      session->outbox.push_back(record);
+    } else {
+      continue;
+    }
     start_write(session);
   }
 }

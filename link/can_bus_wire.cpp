@@ -65,9 +65,11 @@ CanBusFrameRecord encode_can_bus_record(const CanFrame& frame) {
   return record;
 }
 
-CanBusDeliveryRecord encode_can_bus_delivery(const CanFrame& frame, uint64_t t_end_ns) {
+CanBusDeliveryRecord encode_can_bus_delivery(const CanFrame& frame, uint64_t t_end_ns,
+                                             bool tx_confirm) {
   CanBusDeliveryRecord record{};
   write_record(frame, record.data());
+  record[kReservedOffset] = tx_confirm ? kCanBusTxConfirmFlag : 0;
   put_le(record.data() + kCanBusFrameRecordBytes, t_end_ns, 8);
   return record;
 }
@@ -78,11 +80,17 @@ std::error_code decode_can_bus_record(std::span<const uint8_t, kCanBusFrameRecor
 }
 
 std::error_code decode_can_bus_delivery(std::span<const uint8_t, kCanBusDeliveryRecordBytes> bytes,
-                                        CanFrame& frame, uint64_t& t_end_ns) {
+                                        CanFrame& frame, uint64_t& t_end_ns, bool& tx_confirm) {
+  const uint8_t marker = bytes[kReservedOffset];
+  if (marker != 0 && marker != kCanBusTxConfirmFlag) return LinkErrc::kMalformedFrame;
+  CanBusFrameRecord record;
+  std::copy(bytes.begin(), bytes.begin() + kCanBusFrameRecordBytes, record.begin());
+  record[kReservedOffset] = 0;
   CanFrame decoded;
-  if (const std::error_code ec = read_record(bytes.data(), decoded)) return ec;
+  if (const std::error_code ec = read_record(record.data(), decoded)) return ec;
   frame = decoded;
   t_end_ns = get_le(bytes.data() + kCanBusFrameRecordBytes, 8);
+  tx_confirm = marker == kCanBusTxConfirmFlag;
   return {};
 }
 

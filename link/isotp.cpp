@@ -72,7 +72,8 @@ void validate(const IsoTpConfig& config) {
   const uint32_t id_mask = config.extended_id ? kCanExtendedIdMask : kCanStandardIdMask;
   if (config.tx_id > id_mask || config.rx_id > id_mask) fail("id out of range");
   if (config.tx_id == config.rx_id) fail("tx_id equals rx_id");
-  if (!(config.n_bs_timeout_s > 0.0) || !(config.n_cr_timeout_s > 0.0)) {
+  if (!(config.n_bs_timeout_s > 0.0) || !(config.n_cr_timeout_s > 0.0) ||
+      !(config.n_as_timeout_s > 0.0)) {
     fail("timeouts must be positive");
   }
   if (config.max_message_bytes == 0 || config.max_message_bytes > kIsoTpMaxMessageBytes) {
@@ -180,6 +181,19 @@ void IsoTpEngine::on_frame_sent(IsoTpFrameType type, double now_s) {
   }
 }
 
+void IsoTpEngine::on_frame_confirmed(IsoTpFrameType type, double now_s) {
+  if (type == IsoTpFrameType::kFlowControl && receiving()) {
+    receiver_.deadline_s = now_s + config_.n_cr_timeout_s;
+  } else if (type != IsoTpFrameType::kFlowControl && sender_.phase == SendPhase::kWaitFc) {
+    sender_.deadline_s = now_s + config_.n_bs_timeout_s;
+  }
+  on_frame_sent(type, now_s);
+}
+
+double IsoTpEngine::first_timeout_s(double timeout_s) const {
+  return tx_confirmations_ ? config_.n_as_timeout_s + timeout_s : timeout_s;
+}
+
 IsoTpTxFrame IsoTpEngine::pop_data_frame(double now_s) {
   if (sender_.offset > 0) return pop_consecutive_frame(now_s);
   const std::size_t size = sender_.message.size();
@@ -220,7 +234,7 @@ IsoTpTxFrame IsoTpEngine::pop_first_frame(double now_s) {
   sender_.offset = payload;
   sender_.sequence = 1;
   sender_.phase = SendPhase::kWaitFc;
-  sender_.deadline_s = now_s + config_.n_bs_timeout_s;
+  sender_.deadline_s = now_s + first_timeout_s(config_.n_bs_timeout_s);
   return {make_frame(content.span()), IsoTpFrameType::kFirst};
 }
 
@@ -239,7 +253,7 @@ IsoTpTxFrame IsoTpEngine::pop_consecutive_frame(double now_s) {
     finish_send({});
   } else if (sender_.block_size != 0 && sender_.cfs_in_block == sender_.block_size) {
     sender_.phase = SendPhase::kWaitFc;
-    sender_.deadline_s = now_s + config_.n_bs_timeout_s;
+    sender_.deadline_s = now_s + first_timeout_s(config_.n_bs_timeout_s);
   } else {
     sender_.release_s = now_s + sender_.st_min_s;
   }
@@ -405,7 +419,7 @@ void IsoTpEngine::queue_fc(FlowStatus status, double now_s) {
       proceed ? config_.block_size : uint8_t{0},
       proceed ? encode_st_min(config_.st_min_us) : uint8_t{0}};
   fc_queue_.push_back({make_frame(content), now_s});
-  if (proceed) receiver_.deadline_s = now_s + config_.n_cr_timeout_s;
+  if (proceed) receiver_.deadline_s = now_s + first_timeout_s(config_.n_cr_timeout_s);
 }
 
 // ---- time and outputs -------------------------------------------------------------------------

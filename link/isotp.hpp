@@ -38,6 +38,10 @@ struct IsoTpConfig {
   uint32_t st_min_us = 0;
   double n_bs_timeout_s = 1.0;  ///< sender: wait for a flow control frame
   double n_cr_timeout_s = 1.0;  ///< receiver: wait for the next consecutive frame
+  /// With transmit confirmations (IsoTpEngine::expect_tx_confirmations): the longest a frame of
+  /// ours may take to get onto the bus (ISO 15765-2 N_As / N_Ar). N_Bs after an FF or a block's
+  /// last CF, and N_Cr after an FC, then run from the frame's confirmation.
+  double n_as_timeout_s = 1.0;
   /// The largest message, both ways (Linux's max PDU): start_send refuses larger ones, the
   /// receiver answers a larger FF_DL with FC overflow.
   std::size_t max_message_bytes = 66000;
@@ -113,6 +117,13 @@ class IsoTpEngine {
   /// The frame popped last (of this type) left at now_s: re-bases the STmin gap, N_Bs (after a
   /// data frame) or N_Cr (after an FC) on that time when it is later than the pop.
   void on_frame_sent(sim_link::IsoTpFrameType type, double now_s);
+  /// The driver will report each frame's transmission with on_frame_confirmed: from now on the
+  /// N_Bs and N_Cr timers wait N_As for it and restart at the confirmation.
+  void expect_tx_confirmations() { tx_confirmations_ = true; }
+  /// The frame popped last (of this type) is on the bus since now_s (the bus's transmit
+  /// confirmation): N_Bs after a data frame that ended a block or the FF, and N_Cr after an FC,
+  /// run from now_s; otherwise like on_frame_sent.
+  void on_frame_confirmed(sim_link::IsoTpFrameType type, double now_s);
   /// Earliest time a frame may be popped (+inf when none is waiting to go out).
   double next_release_s() const;
   /// Earliest N_Bs / N_Cr deadline (+inf when none runs).
@@ -182,6 +193,10 @@ class IsoTpEngine {
   void deliver(Bytes message);
   void queue_fc(FlowStatus status, double now_s);
 
+  /// A timeout that runs from a frame's transmission, as armed when the frame is popped: N_As
+  /// longer with transmit confirmations (the confirmation restarts it).
+  double first_timeout_s(double timeout_s) const;
+
   IsoTpConfig config_;
   Sender sender_;
   Receiver receiver_;
@@ -190,6 +205,7 @@ class IsoTpEngine {
   std::deque<std::error_code> send_results_;
   std::deque<std::error_code> receive_errors_;
   IsoTpStats stats_;
+  bool tx_confirmations_ = false;
 };
 
 }  // namespace qlio::link

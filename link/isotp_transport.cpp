@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <chrono>
@@ -24,7 +25,7 @@ class IsoTpTransport::Impl : public std::enable_shared_from_this<Impl> {
         timer_(io),
         epoch_(std::chrono::steady_clock::now()) {}
 
-  void start() { read_next(); }
+  void start();
   void async_send(Bytes message, SendHandler handler);
   void async_receive(ReceiveHandler handler);
   void close(std::error_code reason);
@@ -41,6 +42,17 @@ class IsoTpTransport::Impl : public std::enable_shared_from_this<Impl> {
     SendHandler handler;
     std::size_t bytes = 0;
   };
+  /// A frame written, its transmit confirmation not yet received.
+  struct Unconfirmed {
+    CanFrame frame;
+    sim_link::IsoTpFrameType type = sim_link::IsoTpFrameType::kSingle;
+    uint64_t number = 0;  ///< of its kind (flow control / data), counted from 1
+  };
+  static std::size_t kind(sim_link::IsoTpFrameType type) {
+    return type == sim_link::IsoTpFrameType::kFlowControl ? 1 : 0;
+  }
+  /// Frames kept for confirmations that may never come (a server that drops them).
+  static constexpr std::size_t kMaxUnconfirmed = 4096;
 
   double now_s() const {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - epoch_).count();
@@ -50,6 +62,7 @@ class IsoTpTransport::Impl : public std::enable_shared_from_this<Impl> {
   void pump();
   void write(const IsoTpTxFrame& tx);
   void on_written(std::error_code error, const IsoTpTxFrame& tx);
+  void on_tx_confirmed(const CanFrame& frame);
   void collect();
   void start_next_send();
   void complete_send(std::error_code result);
@@ -66,6 +79,9 @@ class IsoTpTransport::Impl : public std::enable_shared_from_this<Impl> {
   bool closed_ = false;
   bool write_in_flight_ = false;
   std::error_code last_frame_error_;  ///< the write of a send's last frame failed
+  bool confirms_tx_ = false;          ///< the channel reports when a frame is on the wire
+  std::deque<Unconfirmed> unconfirmed_;
+  uint64_t frames_written_[2] = {0, 0};  ///< per kind (data, flow control)
   std::deque<QueuedSend> queued_sends_;
   std::optional<ActiveSend> active_send_;
   ReceiveHandler receive_handler_;
@@ -197,7 +213,36 @@ void IsoTpTransport::Impl::collect() {
   start_next_send();
 }
 
+void IsoTpTransport::Impl::start() {
+  // With transmit confirmations the timers that run from a frame's transmission (N_Bs after the
+  // FF or a block's last CF, N_Cr after an FC, STmin) start when it really left: on a busy bus
+  // a frame can wait in the bus queue far longer than N_Bs after its write completed.
+  std::weak_ptr<Impl> weak = weak_from_this();
+  confirms_tx_ = channel_->set_tx_confirm_handler([weak](const CanFrame& frame, double) {
+    if (const std::shared_ptr<Impl> self = weak.lock()) self->on_tx_confirmed(frame);
+  });
+  if (confirms_tx_) engine_.expect_tx_confirmations();
+  read_next();
+}
+
+void IsoTpTransport::Impl::on_tx_confirmed(const CanFrame& frame) {
+  if (closed_) return;
+  const auto it = std::find_if(unconfirmed_.begin(), unconfirmed_.end(),
+                               [&](const Unconfirmed& u) { return u.frame == frame; });
+  if (it == unconfirmed_.end()) return;  // not ours, or already given up on
+  const Unconfirmed confirmed = *it;
+  unconfirmed_.erase(unconfirmed_.begin(), it + 1);  // earlier ones lost their confirmation
+  // Only the latest frame of its kind re-bases the engine's timers (on_frame_sent's contract).
+  if (confirmed.number != frames_written_[kind(confirmed.type)]) return;
+  engine_.on_frame_confirmed(confirmed.type, now_s());
+  pump();
+}
+
 void IsoTpTransport::Impl::write(const IsoTpTxFrame& tx) {
+  if (confirms_tx_) {
+    if (unconfirmed_.size() == kMaxUnconfirmed) unconfirmed_.pop_front();
+    unconfirmed_.push_back({tx.frame, tx.type, ++frames_written_[kind(tx.type)]});
+  }
   write_in_flight_ = true;
   channel_->async_write(tx.frame, [self = shared_from_this(), tx](std::error_code error) {
     self->on_written(error, tx);

@@ -9,12 +9,15 @@
 #include <cstddef>
 #include <cstdint>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <system_error>
+#include <utility>
 #include <vector>
 
 #include "link/can_bus_client.hpp"
 #include "link/can_bus_server.hpp"
+#include "link/errors.hpp"
 #include "link/isotp_transport.hpp"
 #include "sim_link/can_bus_model.hpp"
 #include "sim_link/frame_timing.hpp"
@@ -146,6 +149,88 @@ TEST_P(CanBusIsoTp, A1500ByteMessageTakesTheModelTime) {
             << sorted_s[kMessages / 2] * 1e3 << " ms, max " << sorted_s.back() * 1e3
             << " ms (model " << model_s * 1e3 << " ms, " << n << " frames); bus idle min "
             << idle_s.front() * 1e6 << " us, median " << idle_s[kMessages / 2] * 1e6 << " us\n";
+}
+
+/// Two ISO-TP ends on the userspace bus with short N_Bs / N_Cr; the server on the nodes' thread.
+struct ShortTimerBus {
+  explicit ShortTimerBus(const char* spec, double timeout_s, bool with_receiver = true)
+      : server(io,
+               [&] {
+                 CanBusServerConfig config;
+                 config.socket_path = test::unique_socket_path();
+                 config.bus = sim_link::can_bus_config(sim_link::parse_link_spec(spec));
+                 return config;
+               }()),
+        channel_a(io, CanBusClientConfig{.socket_path = server.socket_path()}),
+        channel_b(io, CanBusClientConfig{.socket_path = server.socket_path()}) {
+    IsoTpConfig config_a = endpoint(false, false), config_b = endpoint(false, true);
+    for (IsoTpConfig* c : {&config_a, &config_b}) c->n_bs_timeout_s = c->n_cr_timeout_s = timeout_s;
+    a.emplace(io, channel_a, config_a);
+    if (with_receiver) b.emplace(io, channel_b, config_b);
+    server.set_capture_hook([this](const CanBusServerRecord& r) { records.push_back(r); });
+  }
+
+  boost::asio::io_context io;
+  CanBusServer server;
+  CanBusClientChannel channel_a, channel_b;
+  std::optional<IsoTpTransport> a, b;
+  std::vector<CanBusServerRecord> records;
+};
+
+TEST(CanBusIsoTpTimers, NBsRunsFromTheFramesTimeOnTheWireNotFromItsQueueing) {
+  // Four 1500-byte messages sent at once on can:500k take 58 ms each, N_Bs is 30 ms: every FF
+  // after the first waits in the bus queue behind the previous message's CFs for longer than
+  // N_Bs. The timer must start when the FF is on the wire (the bus's transmit confirmation),
+  // as ISO 15765-2 counts it, so all four arrive.
+  constexpr double kTimeoutS = 0.03;
+  ShortTimerBus t("can:500k", kTimeoutS);
+  constexpr std::size_t kMessages = 4;
+  std::vector<Bytes> received;
+  std::vector<std::error_code> errors, send_results;
+  test::receive_n(*t.b, kMessages, received, errors);
+  std::vector<Bytes> sent;
+  for (std::size_t m = 0; m < kMessages; ++m) {
+    sent.push_back(test::pattern(kMessageBytes, static_cast<uint32_t>(m + 3)));
+    t.a->async_send(sent.back(), [&](std::error_code ec) { send_results.push_back(ec); });
+  }
+  EXPECT_TRUE(test::run_until(
+      t.io,
+      [&] {
+        return send_results.size() == kMessages && received.size() + errors.size() >= kMessages;
+      },
+      2s));
+  for (const std::error_code& ec : send_results) EXPECT_FALSE(ec) << ec.message();
+  EXPECT_TRUE(errors.empty()) << errors.size() << " " << send_results.size() << " "
+                              << received.size() << " " << t.records.size();
+  EXPECT_EQ(received, sent);
+  // The FFs did wait longer than N_Bs in the queue: the bus was busy with the previous message.
+  const double model_s = model_bus_time_s(sim_link::parse_link_spec("can:500k"), false);
+  ASSERT_FALSE(t.records.empty());
+  EXPECT_GT(t.records.back().t_end_s - t.records.front().t_start_s, kMessages * model_s);
+  EXPECT_GT(model_s, kTimeoutS);
+  EXPECT_EQ(t.a->engine_stats().send_failures, 0u);
+}
+
+TEST(CanBusIsoTpTimers, AMissingFlowControlStillTimesOutNBsAfterTheFirstFrameLeft) {
+  // Nobody answers on 0x7E8: each FF waits N_Bs for its FC from the end of its transmission.
+  constexpr double kTimeoutS = 0.03;
+  ShortTimerBus t("can:500k", kTimeoutS, false);
+  std::vector<std::pair<std::error_code, double>> results;
+  for (int m = 0; m < 2; ++m) {
+    t.a->async_send(test::pattern(kMessageBytes, 9),
+                    [&](std::error_code ec) { results.emplace_back(ec, t.server.now_s()); });
+  }
+  ASSERT_TRUE(test::run_until(
+      t.io, [&] { return results.size() == 2; }, 5s));
+  ASSERT_EQ(t.records.size(), 2u);  // the two FFs, nothing else
+  for (std::size_t m = 0; m < 2; ++m) {
+    SCOPED_TRACE(m);
+    EXPECT_EQ(results[m].first, make_error_code(LinkErrc::kTimeoutBs));
+    const double waited_s = results[m].second - t.records[m].t_end_s;
+    EXPECT_GE(waited_s, kTimeoutS - 1e-3);
+    EXPECT_LT(waited_s, kTimeoutS + 0.02);  // a loaded machine fires timers late
+  }
+  EXPECT_GE(t.records[1].t_start_s, results[0].second - 1e-3);  // the second FF after the failure
 }
 
 INSTANTIATE_TEST_SUITE_P(Buses, CanBusIsoTp,

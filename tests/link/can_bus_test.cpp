@@ -96,12 +96,29 @@ TEST(CanBusWire, FrameRecordBytes) {
   const std::array<uint8_t, 8> t_le = {8, 7, 6, 5, 4, 3, 2, 1};
   EXPECT_TRUE(std::equal(t_le.begin(), t_le.end(), delivery.begin() + 72));
 
+  EXPECT_EQ(delivery[6], 0);
+
   CanFrame decoded;
   uint64_t t_ns = 0;
-  ASSERT_FALSE(decode_can_bus_delivery(delivery, decoded, t_ns));
+  bool confirm = true;
+  ASSERT_FALSE(decode_can_bus_delivery(delivery, decoded, t_ns, confirm));
   EXPECT_EQ(decoded, fd);
   EXPECT_TRUE(decoded.extended && decoded.fd && decoded.brs);
   EXPECT_EQ(t_ns, 0x0102030405060708ULL);
+  EXPECT_FALSE(confirm);
+
+  // The transmit confirmation differs in byte 6 only; other values there are malformed.
+  CanBusDeliveryRecord confirmation = encode_can_bus_delivery(fd, 0x0102030405060708ULL, true);
+  EXPECT_EQ(confirmation[6], 0x01);
+  confirmation[6] = 0;
+  EXPECT_EQ(confirmation, delivery);
+  confirmation[6] = 0x01;
+  ASSERT_FALSE(decode_can_bus_delivery(confirmation, decoded, t_ns, confirm));
+  EXPECT_EQ(decoded, fd);
+  EXPECT_TRUE(confirm);
+  confirmation[6] = 0x02;
+  EXPECT_EQ(decode_can_bus_delivery(confirmation, decoded, t_ns, confirm),
+            make_error_code(LinkErrc::kMalformedFrame));
   ASSERT_FALSE(decode_can_bus_record(classic, decoded));
   EXPECT_EQ(decoded, test_frame(0x123, 3, 0));
   EXPECT_FALSE(decoded.fd || decoded.extended || decoded.brs);
@@ -330,6 +347,51 @@ TEST(CanBusServerTest, PendingFramesOfTwoClientsGoOutByArbitration) {
   }
 }
 
+TEST(CanBusServerTest, AWriteCompletesOnceFewerThanTheWindowWaitForTheBus) {
+  // 50 kbit/s, 2.7 ms per frame, a window of 3: of 8 frames written at once, 3 complete at the
+  // hand-over, each later one when the frame 3 places ahead of it has crossed (its transmit
+  // confirmation), so a writer that waits for its writes is never more than 3 frames ahead.
+  BusServerThread server(bus("can:50k"));
+  boost::asio::io_context io;
+  CanBusClientConfig config = client_config(server.path());
+  config.tx_window_frames = 3;
+  CanBusClientChannel a(io, config);
+  CanBusClientChannel b(io, client_config(server.path()));
+  FrameCollector at_b(b);
+  std::vector<CanFrame> confirmed;
+  ASSERT_TRUE(a.set_tx_confirm_handler([&](const CanFrame& f, double) { confirmed.push_back(f); }));
+  std::vector<CanFrame> frames;
+  for (uint8_t i = 0; i < 8; ++i) frames.push_back(test_frame(0x70, 8, i));
+  struct Done {
+    std::size_t write, confirmed, received_by_b;
+  };
+  std::vector<Done> done;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    a.async_write(frames[i], [&, i](std::error_code ec) {
+      EXPECT_FALSE(ec);
+      done.push_back({i, confirmed.size(), at_b.frames.size()});
+    });
+  }
+  ASSERT_TRUE(run_until(io, [&] { return done.size() == 8 && at_b.frames.size() == 8; }));
+  for (std::size_t k = 0; k < 8; ++k) {
+    SCOPED_TRACE(k);
+    EXPECT_EQ(done[k].write, k);
+    // Write k (from 0) completes at the confirmation of frame k - 3 (k - 2 frames confirmed);
+    // B has not seen more than that (it gets each frame at the same end time).
+    EXPECT_EQ(done[k].confirmed, k < 3 ? 0 : k - 2);
+    EXPECT_LE(done[k].received_by_b, done[k].confirmed);
+  }
+  EXPECT_EQ(confirmed, frames);  // every frame confirmed to its sender, in order
+  EXPECT_EQ(frames_of(at_b.frames), frames);
+  EXPECT_THROW(CanBusClientChannel(io,
+                                   [&] {
+                                     CanBusClientConfig zero = client_config(server.path());
+                                     zero.tx_window_frames = 0;
+                                     return zero;
+                                   }()),
+               std::invalid_argument);
+}
+
 // ---- clients leaving, errors ------------------------------------------------------------------
 
 TEST(CanBusServerTest, AClientThatLeavesDoesNotDisturbTheOthers) {
@@ -339,7 +401,9 @@ TEST(CanBusServerTest, AClientThatLeavesDoesNotDisturbTheOthers) {
   boost::asio::io_context io;
   CanBusClientChannel a(io, client_config(server.path()));
   CanBusClientChannel b(io, client_config(server.path()));
-  auto c = std::make_unique<CanBusClientChannel>(io, client_config(server.path()));
+  CanBusClientConfig config_c = client_config(server.path());
+  config_c.tx_window_frames = 20;  // all 20 writes complete once handed to the server
+  auto c = std::make_unique<CanBusClientChannel>(io, config_c);
   FrameCollector at_a(a), at_b(b);
   std::vector<CanFrame> from_c;
   for (uint8_t i = 0; i < 20; ++i) from_c.push_back(test_frame(0x50, 8, i));

@@ -671,6 +671,50 @@ TEST(IsoTpTimeout, NoFlowControlEndsTheSendWithNBs) {
   EXPECT_FALSE(a.pop_frame(3.0));
 }
 
+TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmation) {
+  // The FF is popped at 2.0 but waits on a busy bus; it is confirmed at 2.6. N_Bs (0.25 s) runs
+  // from 2.6, not from the pop; before the confirmation the engine waits N_As (0.5 s) + N_Bs.
+  IsoTpConfig config = classic(true);
+  config.n_bs_timeout_s = 0.25;
+  config.n_as_timeout_s = 0.5;
+  IsoTpEngine a(config);
+  a.expect_tx_confirmations();
+  ASSERT_EQ(a.start_send(pattern(100), 2.0), ok());
+  pop(a, 2.0);
+  const auto ff = sim_link::IsoTpFrameType::kFirst;
+  EXPECT_DOUBLE_EQ(a.next_deadline_s(), 2.75);
+  a.on_frame_sent(ff, 2.01);  // the write completed: no change, N_As still runs
+  EXPECT_DOUBLE_EQ(a.next_deadline_s(), 2.75);
+  a.on_frame_confirmed(ff, 2.6);
+  EXPECT_DOUBLE_EQ(a.next_deadline_s(), 2.85);
+  a.poll(2.8499);
+  EXPECT_TRUE(send_results(a).empty());
+  a.poll(2.85);
+  EXPECT_EQ(send_results(a), std::vector{code(LinkErrc::kTimeoutBs)});
+
+  // A confirmation that never comes: N_As + N_Bs after the pop.
+  IsoTpEngine b(config);
+  b.expect_tx_confirmations();
+  ASSERT_EQ(b.start_send(pattern(100), 0.0), ok());
+  pop(b, 0.0);
+  b.poll(0.7499);
+  EXPECT_TRUE(send_results(b).empty());
+  b.poll(0.75);
+  EXPECT_EQ(send_results(b), std::vector{code(LinkErrc::kTimeoutBs)});
+
+  // The receiver: N_Cr after its FC runs from the FC's confirmation.
+  IsoTpConfig peer = peer_of(classic(true));
+  peer.n_as_timeout_s = 0.5;
+  IsoTpEngine r(peer);
+  r.expect_tx_confirmations();
+  r.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  pop(r);
+  const auto fc = sim_link::IsoTpFrameType::kFlowControl;
+  EXPECT_DOUBLE_EQ(r.next_deadline_s(), 1.5);  // N_Ar + N_Cr
+  r.on_frame_confirmed(fc, 0.2);
+  EXPECT_DOUBLE_EQ(r.next_deadline_s(), 1.2);
+}
+
 TEST(IsoTpTimeout, MissingConsecutiveFrameEndsTheReceptionWithNCr) {
   IsoTpEngine b(peer_of(classic(true)));
   b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
