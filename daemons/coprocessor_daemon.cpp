@@ -18,12 +18,15 @@ std::optional<protocol::Header> header_of(std::span<const uint8_t> bytes) {
 nlohmann::json to_json(const CoprocessorDaemonReport& r) {
   nlohmann::json scans = nlohmann::json::array();
   for (const auto& s : r.scans) {
-    scans.push_back({{"scan_id", s.scan_id},
-                     {"t_k_s", 1e-9 * static_cast<double>(s.t_k.ns)},
-                     {"fused", s.fused},
-                     {"latency_ms", s.latency_ms},
-                     {"measurements", s.node.measurements},
-                     {"message_bytes", s.node.message_bytes}});
+    scans.push_back(
+        {{"scan_id", s.scan_id},
+         {"t_k_s", 1e-9 * static_cast<double>(s.t_k.ns)},
+         {"fused", s.fused},
+         {"abandoned",
+          s.abandoned ? nlohmann::json(coprocessor::to_string(*s.abandoned)) : nlohmann::json()},
+         {"latency_ms", s.latency_ms},
+         {"measurements", s.node.measurements},
+         {"message_bytes", s.node.message_bytes}});
   }
   return {{"node", "coprocessor"},
           {"transport", r.transport_name},
@@ -31,6 +34,8 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
           {"scans_before_link", r.scans_before_link},
           {"handshakes_sent", r.handshakes_sent},
           {"scans_fused", r.scans_fused},
+          {"scans_abandoned", r.scans_abandoned},
+          {"last_abandoned", r.last_abandoned},
           {"latency", to_json(r.latency)},
           {"transport_stats", to_json(r.transport)},
           {"rejected_messages", r.rejected_messages},
@@ -139,6 +144,11 @@ void CoprocessorDaemon::feed(const common::LidarScan& scan, SteadyClock::time_po
 
 void CoprocessorDaemon::collect_reports() {
   for (auto& r : node_.take_reports()) scans_[r.scan_id].node = r;
+  // A given-up scan is accounted for; a STATE_UPDATE that still comes for it does not fuse it.
+  for (const auto& a : node_.take_abandoned()) {
+    scans_[a.scan_id].abandoned = a.reason;
+    due_by_scan_.erase(a.scan_id);
+  }
 }
 
 void CoprocessorDaemon::retry_handshake() {
@@ -176,7 +186,8 @@ void CoprocessorDaemon::on_pong(double t_remote_s, SteadyClock::time_point now) 
 
 void CoprocessorDaemon::check_done() {
   if (finished_ || !replay_.done()) return;
-  const auto accounted = scans_fused_ + static_cast<std::size_t>(node_.scans_before_link());
+  const auto accounted = scans_fused_ + static_cast<std::size_t>(node_.scans_before_link()) +
+                         static_cast<std::size_t>(node_.scans_abandoned());
   // An outstanding ping is waited for: the host's answer would otherwise meet a closed link.
   if (accounted >= scans_replayed_ && !ping_sent_s_) {
     finish(false);
@@ -191,6 +202,7 @@ void CoprocessorDaemon::finish(bool timed_out) {
   replay_.stop();
   handshake_timer_.cancel();
   ping_timer_.cancel();
+  node_.abandon_pending();  // every scan ends fused or counted
   collect_reports();
   // Nothing the node would still send matters now (the last STATE_UPDATE is in, or we give up).
   link_.close();
@@ -203,6 +215,8 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.scans_before_link = node_.scans_before_link();
   r.handshakes_sent = handshakes_sent_;
   r.scans_fused = scans_fused_;
+  r.scans_abandoned = node_.scans_abandoned();
+  r.last_abandoned = node_.last_abandoned();
   r.transport = link_.transport().stats();
   r.transport_name = link_.transport().describe();
   r.rejected_messages = node_.rejected_messages();

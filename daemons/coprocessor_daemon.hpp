@@ -47,7 +47,9 @@ struct CoprocessorDaemonConfig {
 struct CoprocessorDaemonScan {
   uint32_t scan_id = 0;
   common::Stamp t_k;
-  bool fused = false;       ///< its STATE_UPDATE arrived
+  bool fused = false;  ///< its STATE_UPDATE arrived
+  /// The node gave it up (a lost message; coprocessor::Coprocessor), never mapped.
+  std::optional<coprocessor::AbandonReason> abandoned;
   double latency_ms = 0.0;  ///< scan end (its due time) -> STATE_UPDATE received
   coprocessor::CoprocessorScanReport node;
 };
@@ -57,6 +59,10 @@ struct CoprocessorDaemonReport {
   int64_t scans_before_link = 0;
   uint64_t handshakes_sent = 0;  ///< the first and its retries until the host acknowledged
   std::size_t scans_fused = 0;
+  /// Scans the node gave up (each once: a lost message, the pending bound, or still waiting when
+  /// the run ended), and why the last one was.
+  int64_t scans_abandoned = 0;
+  std::string last_abandoned;
   LatencySummary latency;
   link::TransportStats transport;
   std::string transport_name;

@@ -17,6 +17,8 @@ nlohmann::json to_json(const HostDaemonReport& r) {
           {"imu_replayed", r.imu_replayed},
           {"scans_fused", r.scans_fused},
           {"scans_applied", r.scans_applied},
+          {"scans_timed_out", r.scans_timed_out},
+          {"last_timeout", r.last_timeout},
           {"transport_stats", to_json(r.transport)},
           {"rejected_messages", r.rejected_messages},
           {"send_errors", r.send_errors},
@@ -91,6 +93,8 @@ HostDaemonReport HostDaemon::report() const {
   r.transport = link_.transport().stats();
   r.transport_name = link_.transport().describe();
   r.rejected_messages = node_.rejected_messages();
+  r.scans_timed_out = node_.scans_timed_out();
+  r.last_timeout = node_.last_timeout();
   r.send_errors = link_.send_errors();
   r.timed_out = timed_out_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();

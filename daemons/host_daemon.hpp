@@ -35,6 +35,10 @@ struct HostDaemonReport {
   std::size_t imu_replayed = 0;
   std::size_t scans_fused = 0;    ///< posteriors produced
   std::size_t scans_applied = 0;  ///< of those, with measurements
+  /// Scans given up for their MEASUREMENTS (host::HostNode measurement_timeout_s), and why the
+  /// last one was.
+  int64_t scans_timed_out = 0;
+  std::string last_timeout;
   link::TransportStats transport;
   std::string transport_name;
   int64_t rejected_messages = 0;

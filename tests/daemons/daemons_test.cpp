@@ -199,6 +199,8 @@ void expect_like_oracle(const DaemonResult& r, const char* label) {
   EXPECT_EQ(r.host.scans_fused, cop.scans_fused);
   EXPECT_EQ(cop.rejected_messages, 0);
   EXPECT_EQ(r.host.rejected_messages, 0);
+  EXPECT_EQ(cop.scans_abandoned, 0) << cop.last_abandoned;
+  EXPECT_EQ(r.host.scans_timed_out, 0) << r.host.last_timeout;
   EXPECT_EQ(cop.send_errors + r.host.send_errors, 0u);
   expect_consistent_stats(cop.transport, r.host.transport);
 
@@ -409,6 +411,8 @@ TEST(DaemonExecutables, TwoProcessesOverAPtyLineMatchTheVirtualTimeRun) {
   EXPECT_EQ(h["scans_fused"], c["scans_fused"]);
   EXPECT_EQ(c["rejected_messages"], 0);
   EXPECT_EQ(h["rejected_messages"], 0);
+  EXPECT_EQ(c["scans_abandoned"], 0);
+  EXPECT_EQ(h["scans_timed_out"], 0);
   const auto& cs = c["transport_stats"];
   const auto& hs = h["transport_stats"];
   EXPECT_EQ(cs["messages_sent"], hs["messages_received"]);
