@@ -159,22 +159,21 @@ class VirtualLink {
   struct CanFlow {
     Message message;
     IsoTpPlan plan;
-    std::size_t next = 0;  ///< the next frame of plan to send
-    std::optional<IsoTpFrameType> previous;
+    std::size_t next = 0;                    ///< the next frame of plan to send
+    std::optional<IsoTpFrameType> previous;  ///< the last frame that crossed
     bool previous_fc = false;
-    CanTransmission last;  ///< bus time
-    double start_bus_s = 0.0;
-    std::optional<double> submit_bus_s;  ///< the next frame waits to be handed to the bus
-    bool on_bus = false;                 ///< a frame of it was handed to the bus, not returned
+    CanTransmission last;      ///< that frame, bus time
+    double start_bus_s = 0.0;  ///< bus time of the message start
+    /// The next frame waits to be handed to the bus at this bus time (else one is on the bus).
+    std::optional<double> submit_bus_s;
     Delivery delivery;
-    double busy_s = 0.0;
+    double busy_s = 0.0;  ///< its frames' bus time, errors included
   };
   /// SPI: the current message of one end.
   struct SpiMessage {
     Message message;
     std::size_t segments_left = 0;
     Delivery delivery;
-    double busy_s = 0.0;
   };
 
   static std::size_t index(End end) { return end == End::kCoprocessor ? 0 : 1; }
