@@ -224,7 +224,7 @@ std::size_t spi_transfer_count(std::size_t message_bytes, const SpiConfig& spi) 
   }
   const std::size_t capacity = spi.transfer_bytes - spi.header_bytes;
   const std::size_t payload = message_bytes + spi.length_header_bytes;
-  return (payload + capacity - 1) / capacity;
+  return std::max<std::size_t>(1, (payload + capacity - 1) / capacity);  // an empty message too
 }
 
 double spi_transfer_duration_s(const SpiConfig& spi, double sck_hz) {

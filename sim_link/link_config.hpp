@@ -75,8 +75,11 @@ struct UartConfig {
 /// message length.
 struct SpiConfig {
   std::size_t transfer_bytes = 256;     ///< bytes clocked per transfer (chip-select assertion)
-  std::size_t header_bytes = 1;         ///< status header at the start of every transfer
-  std::size_t length_header_bytes = 4;  ///< message length in the first transfer
+  /// Header at the start of every transfer: the project's segment header (link/spi_framing.hpp:
+  /// status, sequence, length, CRC-32C), so virtual time counts what link::SpiMasterTransport
+  /// clocks.
+  std::size_t header_bytes = 8;
+  std::size_t length_header_bytes = 0;  ///< message length in the first transfer only
   double cs_setup_s = 1e-6;             ///< chip select asserted to first clock edge
   double cs_hold_s = 1e-6;              ///< last clock edge to chip select released
   double gap_s = 2e-6;                  ///< chip select released to the next transfer

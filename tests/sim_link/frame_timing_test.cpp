@@ -269,11 +269,18 @@ TEST(Uart, CobsAndCrcOverhead) {
 }
 
 TEST(Spi, TransfersAndTheirDuration) {
-  // 255 payload bytes per 256-byte transfer; the first also holds the 4-byte length.
+  // The default: the project's 8-byte segment header on every 256-byte transfer, 248 payload
+  // bytes each; an empty message still takes one transfer.
   EXPECT_EQ(spi_transfer_count(0), 1u);
-  EXPECT_EQ(spi_transfer_count(251), 1u);
-  EXPECT_EQ(spi_transfer_count(252), 2u);
-  EXPECT_EQ(spi_transfer_count(1500), 6u);  // ceil(1504 / 255)
+  EXPECT_EQ(spi_transfer_count(248), 1u);
+  EXPECT_EQ(spi_transfer_count(249), 2u);
+  EXPECT_EQ(spi_transfer_count(1500), 7u);  // ceil(1500 / 248)
+  // A 1-byte status header with the 4-byte length in the first transfer: 255 bytes each.
+  const SpiConfig status_and_length{.header_bytes = 1, .length_header_bytes = 4};
+  EXPECT_EQ(spi_transfer_count(0, status_and_length), 1u);
+  EXPECT_EQ(spi_transfer_count(251, status_and_length), 1u);
+  EXPECT_EQ(spi_transfer_count(252, status_and_length), 2u);
+  EXPECT_EQ(spi_transfer_count(1500, status_and_length), 6u);  // ceil(1504 / 255)
   // 1 us + 8 * 256 / 10 MHz + 1 us.
   EXPECT_NEAR(spi_transfer_duration_s(SpiConfig{}, 10e6), 206.8e-6, 1e-12);
 }
@@ -325,12 +332,12 @@ TEST(MessageTiming, FifteenHundredBytesUartAndSpi) {
   EXPECT_NEAR(uart.delivery_s, 15110 / 921600.0, 1e-12);
   EXPECT_NEAR(uart.delivery_s, 17e-3, 17e-3 * kSizingTolerance);
 
-  // 6 transfers: 8 * 1536 / 10 MHz = 1.2288 ms of clock, + 6 * 2 us CS, + 5 * 2 us gaps.
+  // 7 transfers: 8 * 1792 / 10 MHz = 1.4336 ms of clock, + 7 * 2 us CS, + 6 * 2 us gaps.
   const MessageTiming spi = message_timing(parse_link_spec("spi:10M"), 1500);
-  EXPECT_EQ(spi.frames, 6u);
-  EXPECT_EQ(spi.wire_bits, 8u * 1536u);
-  EXPECT_NEAR(spi.wire_time_s, 1.2288e-3 + 12e-6, 1e-12);
-  EXPECT_NEAR(spi.delivery_s, 1.2288e-3 + 12e-6 + 10e-6, 1e-12);
+  EXPECT_EQ(spi.frames, 7u);
+  EXPECT_EQ(spi.wire_bits, 8u * 1792u);
+  EXPECT_NEAR(spi.wire_time_s, 1.4336e-3 + 14e-6, 1e-12);
+  EXPECT_NEAR(spi.delivery_s, 1.4336e-3 + 14e-6 + 12e-6, 1e-12);
   EXPECT_NEAR(spi.occupancy_s, spi.delivery_s + 2e-6, 1e-12);
 }
 
