@@ -6,7 +6,7 @@ qlio_add_library(link)
 target_link_libraries(qlio_link PUBLIC qlio::common qlio::sim_link Boost::headers Threads::Threads
   PRIVATE fmt::fmt PkgConfig::PCAP)
 
-# The link emulator daemon (its drivers, the bus server and the UART bridge, are in this library;
+# The link emulator daemon (its drivers, the bus server and the UART and SPI bridges, are in this library;
 # the models it runs are sim_link's).
 find_package(CLI11 REQUIRED)
 add_executable(qlio-link tools/qlio_link_main.cpp)

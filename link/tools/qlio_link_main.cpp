@@ -10,6 +10,10 @@
 //   qlio-link --link can:500k|canfd:1M/5M --bridge vcan0,vcan1 [--capture F.pcap] [--candump F.log]
 //       two SocketCAN interfaces joined into one emulated bus (both directions share it): a frame
 //       read on either is forwarded to the other at the end of its modelled transmission.
+//   qlio-link --link spi:10M --spi-slave-socket PATH --spi-master-socket PATH [--impair SPEC]
+//       [--spi-master host|coprocessor] [--capture F.pcapng]
+//       between the SPI slave (listening on PATH) and the master (connecting to the bridge's
+//       PATH): transfers paced at SCK, loss and bit errors per transfer (link/spi_bridge.hpp).
 // It runs until SIGINT/SIGTERM, then writes --report (JSON) and closes the captures.
 
 #include <fmt/format.h>
@@ -28,6 +32,7 @@
 #include "link/can_bus_server.hpp"
 #include "link/capture.hpp"
 #include "link/socketcan_channel.hpp"
+#include "link/spi_bridge.hpp"
 #include "link/uart_bridge.hpp"
 #include "link/uart_framing.hpp"
 #include "sim_link/link_config.hpp"
@@ -41,6 +46,8 @@ struct Options {
   std::string socket_path;
   std::string bridge;  ///< "IFACE0,IFACE1": SocketCAN bridge instead of the userspace bus
   std::string dev_coprocessor, dev_host;
+  std::string spi_master_socket, spi_slave_socket;
+  std::string spi_master = "host";  ///< which end masters the SPI bus (the capture's directions)
   std::string impair = "none";
   std::string background = "none";  ///< CAN: periodic frames ID:PERIOD_MS:LEN[,...]
   std::string stuffing = "worst";
@@ -245,12 +252,97 @@ int run_uart(const Options& o, const qlio::sim_link::LinkConfig& link) {
   return 0;
 }
 
+std::string spi_direction_json(const qlio::link::SpiBridgeDirectionStats& s) {
+  return fmt::format(
+      "{{\"transfers\": {}, \"segments\": {}, \"bytes\": {}, \"bits_flipped\": {}, "
+      "\"transfers_corrupted\": {}, \"transfers_lost\": {}, \"segments_corrupted\": {}, "
+      "\"segments_lost\": {}}}",
+      s.transfers, s.segments, s.bytes, s.bits_flipped, s.transfers_corrupted, s.transfers_lost,
+      s.segments_corrupted, s.segments_lost);
+}
+
+/// What the impairments did to one transfer, for its capture comment ("" when nothing).
+std::string spi_transfer_comment(const qlio::link::SpiBridgeTransfer& t) {
+  std::string comment;
+  auto add = [&](const std::string& part) { comment += (comment.empty() ? "" : ", ") + part; };
+  if (t.mosi_lost) add("MOSI lost");
+  if (t.mosi_bits_flipped) add(fmt::format("MOSI {} bits flipped", t.mosi_bits_flipped));
+  if (t.miso_lost) add("MISO lost");
+  if (t.miso_bits_flipped) add(fmt::format("MISO {} bits flipped", t.miso_bits_flipped));
+  return comment;
+}
+
+int run_spi(const Options& o, const qlio::sim_link::LinkConfig& link) {
+  if (o.spi_master_socket.empty() || o.spi_slave_socket.empty()) {
+    throw CLI::ValidationError("--spi-master-socket/--spi-slave-socket",
+                               "required for an SPI link");
+  }
+  qlio::link::SpiBridgeConfig config;
+  config.master_socket_path = o.spi_master_socket;
+  config.link.socket_path = o.spi_slave_socket;
+  config.link.sck_hz = link.bitrate_bps;
+  config.impairments = qlio::sim_link::parse_impairment_spec(o.impair);
+  boost::asio::io_context io;
+  qlio::link::SpiBridge bridge(io, config);
+  std::optional<qlio::link::PcapngWriter> capture;
+  uint32_t interface = 0;
+  if (!o.capture.empty()) {
+    capture.emplace(o.capture);
+    interface = capture->add_interface(qlio::link::kLinkTypeSpi, "spi");
+  }
+  const WallClock wall;
+  // MOSI goes from the master to the slave: the pseudo-header's direction is MOSI's.
+  const qlio::link::CaptureDirection mosi_direction =
+      o.spi_master == "host" ? qlio::link::CaptureDirection::kHostToCoprocessor
+                             : qlio::link::CaptureDirection::kCoprocessorToHost;
+  bridge.set_transfer_hook([&](const qlio::link::SpiBridgeTransfer& t) {
+    if (!capture) return;
+    qlio::link::LinkCapturePacket packet;  // what each receiver got, at the on-wire select
+    packet.kind = qlio::link::CaptureLinkKind::kSpi;
+    packet.direction = mosi_direction;
+    if (t.altered()) packet.flags |= qlio::link::kCaptureFlagAltered;
+    packet.wire = t.mosi;
+    packet.miso = t.miso;
+    capture->write_packet(interface, wall.from_steady_s(t.t_select_s),
+                          qlio::link::encode_link_packet(packet), spi_transfer_comment(t));
+  });
+  std::string failure;
+  bridge.set_connected_handler([&] { announce(o, bridge.describe()); });
+  bridge.set_done_handler([&](const std::string& error) {
+    if (error.empty()) return;  // an end closed: the link is over, the report comes at the signal
+    failure = error;
+    io.stop();
+  });
+  const double start_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  bridge.start();
+  wait_for_signal(io, [&] { bridge.close(); });
+  bridge.close();
+  const double span_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count() -
+      start_s;
+  const qlio::link::SpiBridgeStats& s = bridge.stats();
+  write_text(o.report,
+             fmt::format("{{\"link\": \"{}\", \"impairments\": \"{}\", \"spi_master\": \"{}\", "
+                         "\"transfers\": {}, \"busy_s\": {:.6f}, \"span_s\": {:.6f}, "
+                         "\"utilization\": {:.6f}, \"ready_sent\": {}, \"ready_restored\": {}, "
+                         "\"mosi\": {}, \"miso\": {}{}}}\n",
+                         qlio::sim_link::to_string(link),
+                         qlio::sim_link::to_string(config.impairments), o.spi_master, s.transfers,
+                         s.busy_s, span_s, span_s > 0 ? s.busy_s / span_s : 0.0, s.ready_sent,
+                         s.ready_restored, spi_direction_json(s.mosi), spi_direction_json(s.miso),
+                         failure.empty() ? "" : fmt::format(", \"error\": \"{}\"", failure)));
+  if (!failure.empty()) throw std::runtime_error(failure);
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"qlio-link: the link emulator between qlio-coprocessor and qlio-host"};
   Options o;
-  app.add_option("--link", o.link, "can:RATE | canfd:ARB/DATA | uart:BAUD (docs/links.md)")
+  app.add_option("--link", o.link,
+                 "can:RATE | canfd:ARB/DATA | uart:BAUD | spi:SCK (docs/links.md)")
       ->required();
   app.add_option("--socket", o.socket_path, "CAN: the bus socket the daemons connect to");
   app.add_option("--bridge", o.bridge,
@@ -260,15 +352,25 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--dev-coprocessor", o.dev_coprocessor, "UART: the co-processor's device link");
   app.add_option("--dev-host", o.dev_host, "UART: the host's device link");
+  app.add_option("--spi-slave-socket", o.spi_slave_socket,
+                 "SPI: the slave's socket (the co-processor listens there; the bridge connects)");
+  app.add_option("--spi-master-socket", o.spi_master_socket,
+                 "SPI: the bridge listens here for the master (the host connects)");
+  app.add_option("--spi-master", o.spi_master,
+                 "SPI: which end masters the bus (the capture's MOSI direction)")
+      ->check(CLI::IsMember({"host", "coprocessor"}))
+      ->capture_default_str();
   app.add_option("--impair", o.impair,
                  "UART and CAN: delay=T,jitter=T[:uniform|normal|pareto],loss=P|ge:P:R,ber=B,"
-                 "seed=N (CAN: a bit error -> error frame + retransmission; docs/links.md)")
+                 "seed=N (CAN: a bit error -> error frame + retransmission; SPI: loss and ber per "
+                 "transfer, no delay; docs/links.md)")
       ->capture_default_str();
   app.add_option("--background", o.background,
                  "CAN: background traffic ID:PERIOD_MS:LEN[,...] (e.g. 0x100:10:8), competing in "
                  "the arbitration")
       ->capture_default_str();
-  app.add_option("--capture", o.capture, "CAN: pcap (LINKTYPE_CAN_SOCKETCAN); UART: pcapng");
+  app.add_option("--capture", o.capture,
+                 "CAN: pcap (LINKTYPE_CAN_SOCKETCAN); UART, SPI: pcapng (LINKTYPE_USER0/USER1)");
   app.add_option("--candump", o.candump, "CAN: candump -L log as well");
   app.add_option("--report", o.report, "JSON statistics written at exit");
   app.add_option("--ready-file", o.ready_file, "written once the link is up (for launchers)");
@@ -277,7 +379,8 @@ int main(int argc, char** argv) {
     const qlio::sim_link::LinkConfig link = qlio::sim_link::parse_link_spec(o.link);
     if (link.kind == LinkKind::kCan || link.kind == LinkKind::kCanFd) return run_can(o, link);
     if (link.kind == LinkKind::kUart) return run_uart(o, link);
-    throw CLI::ValidationError("--link", "the emulator bridges can, canfd and uart links");
+    if (link.kind == LinkKind::kSpi) return run_spi(o, link);
+    throw CLI::ValidationError("--link", "the emulator bridges can, canfd, uart and spi links");
   } catch (const CLI::Error& e) {
     return app.exit(e);
   } catch (const std::exception& e) {
