@@ -104,7 +104,7 @@ using Clock = std::function<double()>;
 /// a POSE_RESPONSE for scan j says the host is done with every earlier scan: each pending scan
 /// with an id below j is abandoned (its POSE_REQUEST, POSE_RESPONSE, MEASUREMENTS or STATE_UPDATE
 /// was lost, or the host timed it out), counted once (scans_abandoned(), take_abandoned()) and not
-/// inserted into the map, which so stays consistent with the host's posteriors; then j is
+/// inserted into the map (which so holds only scans with a host posterior); then j is
 /// processed. More than config.max_pending_scans waiting scans: the oldest is abandoned. A
 /// message for an abandoned scan that still arrives is rejected and counted.
 class Coprocessor {

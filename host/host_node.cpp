@@ -37,8 +37,9 @@ std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measureme
 HostNode::HostNode(const HostNodeConfig& config, Clock clock)
     : config_(config), clock_(std::move(clock)), filter_(config.estimator) {
   if (!(config.measurement_timeout_s > 0.0) || !std::isfinite(config.measurement_timeout_s)) {
-    throw std::invalid_argument(fmt::format(
-        "HostNodeConfig.measurement_timeout_s = {}: must be > 0 s", config.measurement_timeout_s));
+    throw std::invalid_argument(
+        fmt::format("HostNodeConfig.measurement_timeout_s = {}: must be a finite number > 0 [s]",
+                    config.measurement_timeout_s));
   }
 }
 

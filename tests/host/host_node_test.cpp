@@ -436,7 +436,7 @@ TEST_F(HostNodeFlow, MeasurementsThatDoNotComeAreGivenUpAfterTheTimeout) {
 }
 
 TEST_F(HostNodeFlow, TheMeasurementTimeoutMustBePositive) {
-  for (const double timeout_s : {0.0, -0.5, std::nan("")}) {
+  for (const double timeout_s : {0.0, -0.5, std::nan(""), HUGE_VAL}) {
     config_.measurement_timeout_s = timeout_s;
     try {
       HostNode node(config_);
