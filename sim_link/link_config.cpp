@@ -117,6 +117,9 @@ void validate(const LinkConfig& config) {
         require_positive_finite(config.data_bitrate_bps, "data_bitrate_bps");
       }
       require_non_negative_finite(config.isotp.stmin_s, "isotp.stmin_s");
+      if (config.isotp.tx_window_frames == 0) {
+        throw std::invalid_argument("link config: isotp.tx_window_frames must be at least 1");
+      }
       const std::size_t tx_dl = effective_tx_dl(config);
       const bool ok =
           config.kind == LinkKind::kCan ? tx_dl == 8 : (tx_dl >= 8 && is_fd_length(tx_dl));

@@ -28,6 +28,11 @@ enum class Stuffing {
   kNone,       ///< no stuff bits (the lower bound; CAN FD fixed stuff bits in the CRC field remain)
 };
 
+/// Frames one CAN node may have handed to the bus and not yet seen cross (its transmit window):
+/// the real-time userspace bus client's default (link::CanBusClientConfig::tx_window_frames) and
+/// the virtual-time link's (IsoTpConfig::tx_window_frames), one value for both clocks.
+inline constexpr std::size_t kCanTxWindowFrames = 32;
+
 /// ISO 15765-2 transport parameters (normal addressing).
 struct IsoTpConfig {
   /// Link data length of the data frames: 8 on classic CAN; 8, 12, 16, 20, 24, 32, 48 or 64 on
@@ -46,6 +51,10 @@ struct IsoTpConfig {
   /// decide the arbitration against background traffic.
   std::uint32_t coprocessor_tx_id = 0x7E0;
   std::uint32_t host_tx_id = 0x7E8;
+  /// Frames an end may have submitted to the bus and not yet crossed (both its data frames and
+  /// its FCs, one FIFO in write order), like the real-time client's transmit window: with STmin 0
+  /// an end queues its CFs back to back up to this many; 1: one frame at a time. At least 1.
+  std::size_t tx_window_frames = kCanTxWindowFrames;
 };
 
 /// Periodic frames of another ECU on a CAN bus (background traffic): released at offset_s +
@@ -74,7 +83,7 @@ struct UartConfig {
 /// SPI transfers: fixed-size, each starting with a status header; the first also carries the
 /// message length.
 struct SpiConfig {
-  std::size_t transfer_bytes = 256;     ///< bytes clocked per transfer (chip-select assertion)
+  std::size_t transfer_bytes = 256;  ///< bytes clocked per transfer (chip-select assertion)
   /// Header at the start of every transfer: the project's segment header (link/spi_framing.hpp:
   /// status, sequence, length, CRC-32C), so virtual time counts what link::SpiMasterTransport
   /// clocks.

@@ -86,8 +86,10 @@ std::optional<double> VirtualLink::next_internal_s() const {
   std::optional<double> earliest;
   for (std::size_t end = 0; end < kEnds; ++end) consider(earliest, start_s(end));
   if (is_can()) {
-    for (const std::optional<CanFlow>& flow : flows_) {
-      if (flow && flow->submit_bus_s) consider(earliest, to_link_s(*flow->submit_bus_s));
+    for (std::size_t node = 0; node < kEnds; ++node) {
+      if (const std::optional<double> write_s = can_write_s(node)) {
+        consider(earliest, to_link_s(*write_s));
+      }
     }
     if (const std::optional<double> bus_s = can_bus_event_s()) {
       consider(earliest, to_link_s(*bus_s));
@@ -170,8 +172,8 @@ void VirtualLink::start_message(std::size_t end, double t_s) {
                            config_.isotp.block_size);
     flow.delivery = delivery;
     CanBusModel& bus = *bus_;
-    const bool quiet = !flows_[0] && !flows_[1] && node_frames_[0].empty() &&
-                       node_frames_[1].empty() && !bus.on_wire() && bus.pending() == 0 &&
+    const bool quiet = !flows_[0] && !flows_[1] && nodes_[0].frames.empty() &&
+                       nodes_[1].frames.empty() && !bus.on_wire() && bus.pending() == 0 &&
                        config_.can_background.empty();
     if (quiet) {
       // Nothing on the bus: restart its clock at the message, so the times are the
@@ -180,11 +182,12 @@ void VirtualLink::start_message(std::size_t end, double t_s) {
       bus.reset_time_origin();
       bus_origin_s_ = t_s;
       flow.start_bus_s = 0.0;
+      for (CanNode& node : nodes_) node.write_done_bus_s = 0.0;  // done before the new origin
     } else {
       flow.start_bus_s = std::max(bus.now_s(), t_s - bus_origin_s_);
     }
+    can_skip_off_bus(flow);
     flows_[end] = std::move(flow);
-    can_schedule_next(end);
     return;
   }
 
@@ -223,66 +226,114 @@ Delivery VirtualLink::send(End from, std::size_t message_bytes, double t_ready_s
 std::optional<double> VirtualLink::can_bus_event_s() const {
   // Only while frames of the messages are on the bus: the background traffic alone is caught up
   // when the next message starts.
-  if (node_frames_[0].empty() && node_frames_[1].empty()) return std::nullopt;
+  if (nodes_[0].frames.empty() && nodes_[1].frames.empty()) return std::nullopt;
   return bus_->next_event_s();
 }
 
-void VirtualLink::can_schedule_next(std::size_t f) {
-  CanFlow& flow = *flows_[f];
-  while (flow.next < flow.plan.frames.size()) {
-    const IsoTpFrame& frame = flow.plan.frames[flow.next];
-    const bool fc = frame.type == IsoTpFrameType::kFlowControl;
-    if (fc && !config_.isotp.fc_on_bus) {
-      ++flow.next;
-      continue;
-    }
-    if (fc && flow.delivery.lost) break;  // the receiver dropped the message: no FC
-    if (!flow.previous) {
-      flow.submit_bus_s = flow.start_bus_s;
-    } else {
-      // Its sender knows its own previous frame at the end, the other end's at the delivery.
-      const bool same_sender = flow.previous_fc == fc;
-      flow.submit_bus_s = (same_sender ? flow.last.t_end_s : flow.last.t_deliver_s) +
-                          isotp_gap_s(config_, *flow.previous, frame.type);
-    }
-    return;
+void VirtualLink::can_skip_off_bus(CanFlow& flow) const {
+  while (flow.next < flow.plan.frames.size() && !config_.isotp.fc_on_bus &&
+         flow.plan.frames[flow.next].type == IsoTpFrameType::kFlowControl) {
+    ++flow.next;
   }
-  can_finish(f);
+}
+
+bool VirtualLink::can_has_more(const CanFlow& flow) const {
+  if (flow.ended || flow.next >= flow.plan.frames.size()) return false;
+  // The receiver dropped the message (a lost CF): it sends no more FC.
+  return !(flow.plan.frames[flow.next].type == IsoTpFrameType::kFlowControl && flow.delivery.lost);
+}
+
+std::optional<double> VirtualLink::can_frame_ready_s(std::size_t f) const {
+  const CanFlow& flow = *flows_[f];
+  if (!can_has_more(flow)) return std::nullopt;
+  const IsoTpFrameType type = flow.plan.frames[flow.next].type;
+  if (!flow.previous) return flow.start_bus_s;
+  const bool fc = type == IsoTpFrameType::kFlowControl;
+  const bool same_sender = flow.previous_fc == fc;
+  const double gap_s = isotp_gap_s(config_, *flow.previous, type);
+  // A CF right after the previous one (gap 0): written behind it, the window permitting.
+  if (same_sender && gap_s == 0.0) return flow.previous_write_bus_s;
+  if (!flow.in_flight.empty()) return std::nullopt;  // waits for its previous frame to cross
+  // Its sender knows its own previous frame at the end, the other end's at the delivery.
+  return (same_sender ? flow.last.t_end_s : flow.last.t_deliver_s) + gap_s;
+}
+
+std::optional<double> VirtualLink::can_write_s(std::size_t node, std::size_t* flow_out) const {
+  const CanNode& n = nodes_[node];
+  if (n.write_waits) return std::nullopt;
+  const auto next_is_fc = [&](std::size_t f) {
+    const CanFlow& flow = *flows_[f];
+    return flow.next < flow.plan.frames.size() &&
+           flow.plan.frames[flow.next].type == IsoTpFrameType::kFlowControl;
+  };
+  // The node's FC for the other end's message, and its own message's next data frame.
+  const std::size_t other_f = 1 - node;
+  std::optional<double> fc_s, data_s;
+  if (flows_[other_f] && next_is_fc(other_f)) fc_s = can_frame_ready_s(other_f);
+  if (flows_[node] && !next_is_fc(node)) data_s = can_frame_ready_s(node);
+  std::optional<double> ready_s;
+  consider(ready_s, fc_s);
+  consider(ready_s, data_s);
+  if (!ready_s) return std::nullopt;
+  const double write_s = std::max(*ready_s, n.write_done_bus_s);
+  // An FC due by then goes first (IsoTpEngine::pop_frame).
+  if (flow_out) *flow_out = fc_s && *fc_s <= write_s ? other_f : node;
+  return write_s;
+}
+
+void VirtualLink::can_write(std::size_t node, std::size_t f, double bus_s) {
+  CanBusModel& bus = *bus_;
+  CanFlow& flow = *flows_[f];
+  const IsoTpFrame& frame = flow.plan.frames[flow.next];
+  const bool fc = frame.type == IsoTpFrameType::kFlowControl;
+  const bool from_coprocessor = flow.message.from == End::kCoprocessor;
+  CanBusFrame can;
+  // The sender's frames carry its id, the receiver's FC the receiver's.
+  can.id = from_coprocessor == fc ? config_.isotp.host_tx_id : config_.isotp.coprocessor_tx_id;
+  can.extended = config_.extended_id;
+  can.fd = config_.kind == LinkKind::kCanFd;
+  can.brs = can.fd;
+  can.len = static_cast<std::uint8_t>(frame.frame_bytes);
+  const double write_s = std::max(bus_s, bus.now_s());
+  bus.submit(node, can, write_s);
+  CanNode& n = nodes_[node];
+  n.frames.push_back(f);
+  // The write completes once fewer than the window of the node's frames wait, itself included.
+  if (n.frames.size() < config_.isotp.tx_window_frames) {
+    n.write_done_bus_s = write_s;
+  } else {
+    n.write_waits = true;
+  }
+  flow.in_flight.push_back(flow.next);
+  flow.previous = frame.type;
+  flow.previous_fc = fc;
+  flow.previous_write_bus_s = write_s;
+  ++flow.next;
+  can_skip_off_bus(flow);
 }
 
 void VirtualLink::can_step(double t_s) {
-  CanBusModel& bus = *bus_;
   while (true) {
     std::optional<double> next_bus_s;
-    for (const std::optional<CanFlow>& flow : flows_) {
-      if (flow && flow->submit_bus_s) consider(next_bus_s, flow->submit_bus_s);
-    }
+    for (std::size_t node = 0; node < kEnds; ++node) consider(next_bus_s, can_write_s(node));
     const std::optional<double> bus_event_s = can_bus_event_s();
     consider(next_bus_s, bus_event_s);
     if (!next_bus_s || to_link_s(*next_bus_s) > t_s) return;
-    // Hand the frames due now to the bus before it runs to now: they compete from their time.
-    for (std::size_t f = 0; f < kEnds; ++f) {
-      if (!flows_[f] || !flows_[f]->submit_bus_s || *flows_[f]->submit_bus_s > *next_bus_s) {
-        continue;
+    // Write the frames due now before the bus runs to now: they compete from their time. A write
+    // that completes at once lets its node write its next frame at the same time.
+    for (bool wrote = true; wrote;) {
+      wrote = false;
+      for (std::size_t node = 0; node < kEnds; ++node) {
+        std::size_t f = 0;
+        const std::optional<double> write_s = can_write_s(node, &f);
+        if (write_s && *write_s <= *next_bus_s) {
+          can_write(node, f, *write_s);
+          wrote = true;
+        }
       }
-      CanFlow& flow = *flows_[f];
-      const IsoTpFrame& frame = flow.plan.frames[flow.next];
-      const bool fc = frame.type == IsoTpFrameType::kFlowControl;
-      const bool from_coprocessor = flow.message.from == End::kCoprocessor;
-      CanBusFrame can;
-      // The sender's frames carry its id, the receiver's FC the receiver's.
-      can.id = from_coprocessor == fc ? config_.isotp.host_tx_id : config_.isotp.coprocessor_tx_id;
-      can.extended = config_.extended_id;
-      can.fd = config_.kind == LinkKind::kCanFd;
-      can.brs = can.fd;
-      can.len = static_cast<std::uint8_t>(frame.frame_bytes);
-      const std::size_t node = fc ? index(other(flow.message.from)) : f;
-      bus.submit(node, can, std::max(*flow.submit_bus_s, bus.now_s()));
-      node_frames_[node].push_back(f);
-      flow.submit_bus_s.reset();
     }
     if (bus_event_s && *bus_event_s <= *next_bus_s) {
-      for (const CanTransmission& tx : bus.advance_to(*bus_event_s)) can_on_transmission(tx);
+      for (const CanTransmission& tx : bus_->advance_to(*bus_event_s)) can_on_transmission(tx);
     }
   }
 }
@@ -298,16 +349,21 @@ void VirtualLink::can_on_transmission(const CanTransmission& tx) {
     can_frames_.push_back(copy);
   }
   if (CanBusModel::is_background_node(tx.node)) return;
-  std::deque<std::size_t>& frames = node_frames_[tx.node];
-  const std::size_t f = frames.front();  // a node's frames cross in submission order
-  frames.pop_front();
+  CanNode& node = nodes_[tx.node];
+  const std::size_t f = node.frames.front();  // a node's frames cross in write order
+  node.frames.pop_front();
+  if (node.write_waits && node.frames.size() < config_.isotp.tx_window_frames) {
+    node.write_waits = false;  // its confirmation made room: the waiting write completes
+    node.write_done_bus_s = tx.t_end_s;
+  }
   CanFlow& flow = *flows_[f];
-  const IsoTpFrame& frame = flow.plan.frames[flow.next];
+  const IsoTpFrame& frame = flow.plan.frames[flow.in_flight.front()];
+  flow.in_flight.pop_front();
   const bool fc = frame.type == IsoTpFrameType::kFlowControl;
   Delivery& delivery = flow.delivery;
-  if (!flow.previous) delivery.t_start_s = to_link_s(tx.t_first_start_s);
-  flow.previous = frame.type;
-  flow.previous_fc = fc;
+  if (delivery.frames + delivery.fc_frames == 0) {
+    delivery.t_start_s = to_link_s(tx.t_first_start_s);
+  }
   flow.last = tx;
   (fc ? delivery.fc_frames : delivery.frames) += 1;
   delivery.wire_bits += tx.bits;
@@ -315,17 +371,13 @@ void VirtualLink::can_on_transmission(const CanTransmission& tx) {
   delivery.error_frames += tx.attempts - 1;
   delivery.error_bits += tx.error_bits;
   flow.busy_s += can_bus_frame_duration_s(bus_->config(), tx.frame) + tx.error_s;
-  ++flow.next;
   if (tx.lost) {
     delivery.lost = true;
     // A lost SF/FF or FC ends the message (no FC follows, or the sender waits for one); after a
     // lost CF the sender goes on, the receiver drops the rest (sequence gap).
-    if (frame.type != IsoTpFrameType::kConsecutive) {
-      can_finish(f);
-      return;
-    }
+    if (frame.type != IsoTpFrameType::kConsecutive) flow.ended = true;
   }
-  can_schedule_next(f);
+  if (flow.in_flight.empty() && !can_has_more(flow)) can_finish(f);
 }
 
 void VirtualLink::can_finish(std::size_t f) {
@@ -446,7 +498,7 @@ void VirtualLink::reset() {
   if (bus_) bus_.emplace(can_bus_config(config_));
   flows_ = {};
   sender_free_at_s_ = {};
-  node_frames_ = {};
+  nodes_ = {};
   can_frames_.clear();
   spi_ = {};
   spi_burst_origin_s_ = 0.0;

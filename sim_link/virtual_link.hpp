@@ -68,12 +68,21 @@ struct LinkStats {
 ///   impairments and background traffic included). Each end runs an ISO-TP sender for its
 ///   messages and a receiver for the other end's: the SF or FF when the message starts, the
 ///   receiver's FC when it got the FF (and after every block_size CFs), the CFs after the FC,
-///   frame_gap_s after every frame and STmin between CFs (plan_isotp, isotp_gap_s). A sender
-///   hands its next frame to the bus when it has seen the previous one cross, so both ends'
-///   frames (ids isotp.coprocessor_tx_id / host_tx_id) and the background frames arbitrate on
-///   the one bus: two messages in opposite directions interleave frame by frame, a frame the
-///   other end already has waiting starts first, and among frames ready at once the lower id
-///   wins. A lone message on an idle bus without background traffic takes exactly
+///   frame_gap_s after every frame and STmin between CFs (plan_isotp, isotp_gap_s). Each end
+///   writes its frames (its data frames and its FCs for the other end's message, one FIFO in
+///   write order, a due FC first) one write at a time, like link::IsoTpTransport over
+///   link::CanBusClientChannel: a frame is handed to the bus at its write, and the write
+///   completes once fewer than isotp.tx_window_frames of the end's frames (itself included)
+///   have not yet crossed; the next write starts at that completion. A CF follows the previous
+///   CF at once when the gap between them is 0 (so with STmin 0 an end queues up to the window
+///   of CFs back to back), else the gap after the previous CF crossed; a frame of the other end
+///   (the FC after the FF or a block, the CFs after the FC) the gap after it was delivered. So
+///   both ends' frames (ids isotp.coprocessor_tx_id / host_tx_id) and the background frames
+///   arbitrate on the one bus, only each end's FIFO head competing: among frames ready at once
+///   the lower id wins, and with a window of 1 (one frame at a time) a frame the other end
+///   already has waiting starts first, so two opposite messages interleave frame by frame,
+///   while with a larger window the lower id's queued CFs win every arbitration until its
+///   window drains. A lone message on an idle bus without background traffic takes exactly
 ///   message_timing (the model restarts its time origin when the bus is idle, so the times are
 ///   the same sums).
 /// - SPI: one master-clocked full-duplex medium: transfers back to back (transfer + gap) while
@@ -159,15 +168,23 @@ class VirtualLink {
   struct CanFlow {
     Message message;
     IsoTpPlan plan;
-    std::size_t next = 0;                    ///< the next frame of plan to send
-    std::optional<IsoTpFrameType> previous;  ///< the last frame that crossed
+    std::size_t next = 0;  ///< the next frame of plan to write (FCs off the bus skipped)
+    /// Its frames written and not yet crossed (indices into plan), in write order.
+    std::deque<std::size_t> in_flight;
+    std::optional<IsoTpFrameType> previous;  ///< the last frame written
     bool previous_fc = false;
-    CanTransmission last;      ///< that frame, bus time
-    double start_bus_s = 0.0;  ///< bus time of the message start
-    /// The next frame waits to be handed to the bus at this bus time (else one is on the bus).
-    std::optional<double> submit_bus_s;
+    double previous_write_bus_s = 0.0;  ///< when it was written (bus time)
+    CanTransmission last;               ///< the last frame that crossed, bus time
+    double start_bus_s = 0.0;           ///< bus time of the message start
+    bool ended = false;                 ///< a lost SF, FF or FC ended it: nothing more is written
     Delivery delivery;
     double busy_s = 0.0;  ///< its frames' bus time, errors included
+  };
+  /// One end's node on the CAN bus: its transmit FIFO and its one write at a time.
+  struct CanNode {
+    std::deque<std::size_t> frames;  ///< the flows of its frames on the bus, in write order
+    bool write_waits = false;        ///< its last write waits for room in its window
+    double write_done_bus_s = 0.0;   ///< when its last write completed (bus time)
   };
   /// SPI: the current message of one end.
   struct SpiMessage {
@@ -191,7 +208,14 @@ class VirtualLink {
   // CAN
   double to_link_s(double bus_s) const { return bus_origin_s_ + bus_s; }
   std::optional<double> can_bus_event_s() const;  ///< bus time
-  void can_schedule_next(std::size_t flow);
+  /// Bus time the flow's next frame may be written by the ISO-TP rules (nullopt: it waits for a
+  /// frame to cross, or has none).
+  std::optional<double> can_frame_ready_s(std::size_t flow) const;
+  /// Bus time the node writes its next frame, and whose flow's frame; nullopt if nothing is due.
+  std::optional<double> can_write_s(std::size_t node, std::size_t* flow = nullptr) const;
+  void can_write(std::size_t node, std::size_t flow, double bus_s);
+  bool can_has_more(const CanFlow& flow) const;
+  void can_skip_off_bus(CanFlow& flow) const;
   void can_on_transmission(const CanTransmission& tx);
   void can_finish(std::size_t flow);
   void can_step(double t_s);
@@ -212,8 +236,7 @@ class VirtualLink {
   double bus_origin_s_ = 0.0;                    ///< link time of the bus model's time 0
   std::array<std::optional<CanFlow>, 2> flows_;  ///< per sending end
   std::array<double, 2> sender_free_at_s_{};     ///< per end: its last data frame + frame_gap_s
-  /// Per end's bus node: the flows whose frames it queued, in submission order.
-  std::array<std::deque<std::size_t>, 2> node_frames_;
+  std::array<CanNode, 2> nodes_;                 ///< per end's bus node
   bool record_can_frames_ = false;
   std::vector<CanTransmission> can_frames_;
 

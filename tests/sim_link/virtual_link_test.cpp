@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <iostream>
 #include <limits>
 #include <optional>
 #include <stdexcept>
@@ -364,7 +365,10 @@ TEST(VirtualLinkCanBus, ImpairmentsOnOtherLinksAreRefused) {
 constexpr std::size_t kPoseResponseBytes = 8 + 128;
 
 TEST(VirtualLinkEvents, OppositeMessagesInterleaveFrameByFrameOnCan) {
-  const LinkConfig config = parse_link_spec("can:500k");
+  // A transmit window of 1: each end hands the bus one frame at a time, the next once it has
+  // seen the previous one cross.
+  LinkConfig config = parse_link_spec("can:500k");
+  config.isotp.tx_window_frames = 1;
   const MessageTiming up_alone = message_timing(config, 1500);
   const MessageTiming down_alone = message_timing(config, kPoseResponseBytes);
   VirtualLink link(config);
@@ -425,6 +429,90 @@ TEST(VirtualLinkEvents, OppositeMessagesInterleaveFrameByFrameOnCan) {
   // Every host-id frame went between the co-processor's first and last.
   EXPECT_EQ(host_between, down_alone.frames + up_alone.fc_frames);
   EXPECT_NEAR(link.total_stats().busy_s, up.t_delivered_s, 1e-9);
+}
+
+TEST(VirtualLinkEvents, WithTheWindowTheLowerIdQueuesItsConsecutiveFramesAhead) {
+  // The default window of 32 frames (the real-time client's), can:500k, both messages submitted
+  // at 0: the co-processor's 1500 bytes (0x7E0: FF + 214 CFs) and the host's 136 (0x7E8: FF + 19
+  // CFs). The oracle, from the frame-time model and the bus rules (a FIFO per node, only heads
+  // arbitrate, the lower id wins, a write completes once fewer than 32 of the node's frames wait):
+  // every frame is 8 bytes (padding), d = can_bus_frame_duration_s, the bus never idles, so
+  // frame i starts at i d, in this order:
+  //   0 C FF  (both FFs ready at 0: 0x7E0 wins)
+  //   1 H FF  (H writes its FC for C's message at d, when C's FF was delivered: behind its FF)
+  //   2 H FC  (queued since d; C's FC for H's message is written at 2 d, when H's FF crossed)
+  //   3 C FC  (C writes its CFs at 3 d, when H's FC was delivered: 31 of them, its FC being
+  //            the 32nd frame waiting, the 32nd CF at 4 d when the FC crossed, then one per
+  //            crossing)
+  //   4 .. 217   C's 214 CFs (H's CFs, written at 4 d, lose every arbitration: C's head is
+  //              always a CF until its window drains at the last one)
+  //   218 .. 236 H's 19 CFs
+  LinkConfig config = parse_link_spec("can:500k");
+  ASSERT_EQ(config.isotp.tx_window_frames, 32u);
+  const CanBusConfig bus = can_bus_config(config);
+  CanBusFrame eight;
+  eight.len = 8;
+  eight.id = config.isotp.coprocessor_tx_id;
+  const double d = can_bus_frame_duration_s(bus, eight);
+  const std::size_t up_cfs = plan_isotp(1500, 8, true).data_frames() - 1;
+  const std::size_t down_cfs = plan_isotp(kPoseResponseBytes, 8, true).data_frames() - 1;
+  ASSERT_EQ(up_cfs, 214u);   // ceil((1500 - 6) / 7)
+  ASSERT_EQ(down_cfs, 19u);  // ceil((136 - 6) / 7)
+  struct Expected {
+    std::size_t node;
+    std::uint32_t id;
+    double t_ready_s;
+  };
+  const std::uint32_t c_id = config.isotp.coprocessor_tx_id, h_id = config.isotp.host_tx_id;
+  std::vector<Expected> expected = {{0, c_id, 0.0}, {1, h_id, 0.0}, {1, h_id, d}, {0, c_id, 2 * d}};
+  for (std::size_t k = 1; k <= up_cfs; ++k) {
+    // CF k (from 1) is written at 3 d while the window has room, else when the frame 32 places
+    // ahead of it in the node's FIFO (the FC is place 0, CF j place j) crossed: at (k - 28) d.
+    expected.push_back({0, c_id, k <= 31 ? 3 * d : static_cast<double>(k - 28) * d});
+  }
+  for (std::size_t k = 1; k <= down_cfs; ++k) expected.push_back({1, h_id, 4 * d});
+
+  VirtualLink link(config);
+  link.record_can_frames(true);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
+  const std::vector<Delivery> all = drain(link);
+  const std::vector<CanTransmission> frames = link.take_can_frames();
+  ASSERT_EQ(frames.size(), expected.size());
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    SCOPED_TRACE("frame " + std::to_string(i));
+    EXPECT_EQ(frames[i].node, expected[i].node);
+    EXPECT_EQ(frames[i].frame.id, expected[i].id);
+    EXPECT_NEAR(frames[i].t_ready_s, expected[i].t_ready_s, 1e-9);
+    EXPECT_NEAR(frames[i].t_start_s, static_cast<double>(i) * d, 1e-9);
+    EXPECT_NEAR(frames[i].t_end_s, static_cast<double>(i + 1) * d, 1e-9);
+  }
+  // The window: never more than 32 of a node's frames written and not yet crossed, and the
+  // co-processor reaches it.
+  std::size_t most = 0;
+  for (const CanTransmission& at : frames) {
+    std::size_t waiting = 0;
+    for (const CanTransmission& tx : frames) {
+      waiting += tx.node == 0 && tx.t_ready_s <= at.t_start_s && tx.t_end_s > at.t_start_s;
+    }
+    most = std::max(most, waiting);
+  }
+  EXPECT_EQ(most, 32u);
+  const Delivery& up = tagged(all, 1);
+  const Delivery& down = tagged(all, 2);
+  EXPECT_NEAR(up.t_delivered_s, static_cast<double>(4 + up_cfs) * d, 1e-9);
+  EXPECT_NEAR(down.t_delivered_s, static_cast<double>(expected.size()) * d, 1e-9);
+  EXPECT_EQ(all[0].tag, 1u);  // the host's message now waits for the whole 1500 bytes
+  const double waited_s =
+      down.t_delivered_s - message_timing(config, kPoseResponseBytes).delivery_s;
+  std::cout << "[ measured ] can:500k, window 32: the host's 136 B delivered at "
+            << down.t_delivered_s * 1e3 << " ms, " << waited_s * 1e3
+            << " ms behind the co-processor's 1500 B (delivered at " << up.t_delivered_s * 1e3
+            << " ms)\n";
+
+  // The window must hold at least one frame.
+  config.isotp.tx_window_frames = 0;
+  EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
 }
 
 TEST(VirtualLinkEvents, TheLowerIdWinsTheArbitration) {
