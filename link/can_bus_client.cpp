@@ -132,7 +132,7 @@ void CanBusClientChannel::Impl::on_written(const boost::system::error_code& ec) 
 void CanBusClientChannel::Impl::release_window(std::error_code result) {
   std::vector<WriteHandler> handlers;
   while (!windowed_.empty() &&
-         (result || windowed_.front().first - frames_confirmed_ <= config_.tx_window_frames)) {
+         (result || windowed_.front().first - frames_confirmed_ < config_.tx_window_frames)) {
     handlers.push_back(std::move(windowed_.front().second));
     windowed_.pop_front();
   }

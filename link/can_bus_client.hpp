@@ -9,6 +9,7 @@
 #include <string>
 
 #include "link/can_channel.hpp"
+#include "sim_link/link_config.hpp"
 
 namespace qlio::link {
 
@@ -19,18 +20,20 @@ struct CanBusClientConfig {
   bool fd_capable = false;
   /// Received frames not yet read; frames arriving beyond that are dropped (counted).
   std::size_t max_queued_frames = 8192;
-  /// A write completes once fewer than this many frames written before it are still waiting for
-  /// the bus (not yet confirmed by the server), like the transmit queue of a Linux CAN interface
-  /// (txqueuelen, 10 there): a sender that waits for each write cannot queue more than that
-  /// ahead of the wire (its flow control frames wait behind at most that many of its frames).
-  /// Larger than Linux's because a loaded machine delays the round trip through the server by
-  /// milliseconds, which must not idle the bus. At least 1.
-  std::size_t tx_window_frames = 32;
+  /// A write completes once fewer than this many of the node's frames written up to it (itself
+  /// included) are still waiting for the bus (not yet confirmed by the server), like the
+  /// transmit queue of a Linux CAN interface (txqueuelen, 10 there): a sender that waits for
+  /// each write never has more than this many frames at the bus (its flow control frames wait
+  /// behind at most that many of its frames); 1: one frame at a time, each written once the
+  /// previous one crossed. Larger than Linux's because a loaded machine delays the round trip
+  /// through the server by milliseconds, which must not idle the bus. At least 1. The default
+  /// is the virtual-time link's too (sim_link::IsoTpConfig::tx_window_frames).
+  std::size_t tx_window_frames = sim_link::kCanTxWindowFrames;
 };
 
 /// Not thread safe: use it from the io_context's thread. Handlers never run inside the call that
 /// starts the operation. A write completes once its record was written to the socket (the server
-/// queues it on the bus) and fewer than tx_window_frames earlier frames wait for the bus; the
+/// queues it on the bus) and fewer than tx_window_frames frames up to it wait for the bus; the
 /// transmit confirmation handler, if set, runs when the server reports the frame's end on the
 /// wire (t_s like a read's); reads complete with the frames the other nodes
 /// sent and their on-wire time t_s = the record's t_end_ns * 1e-9, seconds of the steady clock

@@ -10,8 +10,10 @@
 #include <cstddef>
 #include <cstdint>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <system_error>
+#include <utility>
 #include <vector>
 
 #include "link/can_bus_client.hpp"
@@ -30,17 +32,15 @@ namespace {
 
 using namespace std::chrono_literals;
 
-IsoTpConfig endpoint(bool swap, double timeout_s = 0.05) {
-  IsoTpConfig config;
-  config.tx_id = swap ? 0x7E8 : 0x7E0;
-  config.rx_id = swap ? 0x7E0 : 0x7E8;
-  config.padding = 0xCC;
+IsoTpConfig endpoint(bool swap, double timeout_s = 0.05, bool fd = false) {
+  IsoTpConfig config = test::daemon_isotp_config(!swap, fd);
   config.n_bs_timeout_s = timeout_s;  // a lost FF or FC: the sender gives up (short: quickly)
   config.n_cr_timeout_s = timeout_s;  // a lost last CF: so does the receiver
   return config;
 }
 
-/// A bus server and two ISO-TP ends on one io_context (the server shares the nodes' thread, as
+/// A bus server and two ISO-TP ends (a: the co-processor's ids, b: the host's; CAN FD on an FD
+/// bus) on one io_context (the server shares the nodes' thread, as
 /// in can_bus_isotp_test: no thread wake-ups between the frames of a message).
 struct IsoTpBus {
   explicit IsoTpBus(const sim_link::CanBusConfig& bus, double timeout_s = 0.05)
@@ -51,10 +51,12 @@ struct IsoTpBus {
                  config.bus = bus;
                  return config;
                }()),
-        channel_a(io, CanBusClientConfig{.socket_path = server.socket_path()}),
-        channel_b(io, CanBusClientConfig{.socket_path = server.socket_path()}),
-        a(io, channel_a, endpoint(false, timeout_s)),
-        b(io, channel_b, endpoint(true, timeout_s)) {
+        channel_a(io,
+                  CanBusClientConfig{.socket_path = server.socket_path(), .fd_capable = bus.fd}),
+        channel_b(io,
+                  CanBusClientConfig{.socket_path = server.socket_path(), .fd_capable = bus.fd}),
+        a(io, channel_a, endpoint(false, timeout_s, bus.fd)),
+        b(io, channel_b, endpoint(true, timeout_s, bus.fd)) {
     server.set_capture_hook([this](const CanBusServerRecord& r) { records.push_back(r); });
   }
 
@@ -284,6 +286,87 @@ TEST(CanBusOneModelTwoClocks, ARealTimeMessageTakesTheVirtualTimeDelivery) {
   std::cout << "[ measured ] 1500 B on can:500k with 0x100:10:8: virtual time " << virtual_s * 1e3
             << " ms, real time best of 3 " << best_s * 1e3 << " ms (alone " << alone_s * 1e3
             << " ms)\n";
+}
+
+TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrder) {
+  // The co-processor's 1500 bytes (0x7E0) and the host's 136 (0x7E8) sent at once, in virtual
+  // time (VirtualLink, record_can_frames) and in real time (two IsoTpTransports over
+  // CanBusClientChannels with the same 32-frame window on a CanBusServer, its capture hook).
+  // The frames cross in the same order, node and id: the FFs, the host's FC, the co-processor's,
+  // then the co-processor's CFs (its window keeps them queued, the lower id wins every
+  // arbitration), then the host's. The deliveries agree within 5 % (a loaded machine delays
+  // single turnarounds by ms, as in can_bus_isotp_test) plus 1 ms (the wake-ups of the first
+  // write and of the receiver, which the virtual clock does not have).
+  constexpr std::size_t kUpBytes = 1500, kDownBytes = 136;
+  for (const char* spec : {"can:500k", "canfd:1M/5M"}) {
+    SCOPED_TRACE(spec);
+    const sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
+    sim_link::VirtualLink virtual_link(link);
+    virtual_link.record_can_frames(true);
+    virtual_link.submit(sim_link::End::kCoprocessor, kUpBytes, 0.0, 1);
+    virtual_link.submit(sim_link::End::kHost, kDownBytes, 0.0, 2);
+    double virtual_up_s = 0.0, virtual_down_s = 0.0;
+    while (const std::optional<double> next_s = virtual_link.next_event_s()) {
+      for (const sim_link::Delivery& d : virtual_link.advance_to(*next_s)) {
+        (d.tag == 1 ? virtual_up_s : virtual_down_s) = d.t_delivered_s;
+      }
+    }
+    std::vector<std::pair<std::size_t, uint32_t>> virtual_order;
+    for (const sim_link::CanTransmission& tx : virtual_link.take_can_frames()) {
+      virtual_order.emplace_back(tx.node, tx.frame.id);
+    }
+    const sim_link::IsoTpPlan up = sim_link::plan_isotp(kUpBytes, effective_tx_dl(link), true);
+    const sim_link::IsoTpPlan down = sim_link::plan_isotp(kDownBytes, effective_tx_dl(link), true);
+    ASSERT_EQ(virtual_order.size(), up.frames.size() + down.frames.size());
+
+    IsoTpBus t(sim_link::can_bus_config(link), 1.0);
+    double best_up_s = 1e9, best_down_s = 1e9;
+    for (int run = 0; run < 3; ++run) {
+      SCOPED_TRACE("run " + std::to_string(run));
+      t.records.clear();
+      std::optional<double> up_s, down_s;
+      Bytes got_up, got_down;
+      const Bytes sent_up = test::pattern(kUpBytes, 11 + run),
+                  sent_down = test::pattern(kDownBytes, 7);
+      const double t0_s = test::steady_now_s();
+      t.b.async_receive([&](std::error_code ec, Bytes m) {
+        EXPECT_FALSE(ec);
+        up_s = test::steady_now_s() - t0_s;
+        got_up = std::move(m);
+      });
+      t.a.async_receive([&](std::error_code ec, Bytes m) {
+        EXPECT_FALSE(ec);
+        down_s = test::steady_now_s() - t0_s;
+        got_down = std::move(m);
+      });
+      t.a.async_send(sent_up, [](std::error_code ec) { EXPECT_FALSE(ec); });
+      t.b.async_send(sent_down, [](std::error_code ec) { EXPECT_FALSE(ec); });
+      ASSERT_TRUE(test::run_until(
+          t.io, [&] { return up_s && down_s; }, 5s));
+      EXPECT_EQ(got_up, sent_up);
+      EXPECT_EQ(got_down, sent_down);
+      ASSERT_TRUE(test::run_until(t.io, [&] { return t.records.size() >= virtual_order.size(); }));
+      // The server numbers nodes in accept order: a (the co-processor's end) connected first.
+      std::vector<std::pair<std::size_t, uint32_t>> real_order;
+      for (const CanBusServerRecord& r : t.records) real_order.emplace_back(r.node, r.frame.id);
+      EXPECT_EQ(real_order, virtual_order);
+      best_up_s = std::min(best_up_s, *up_s);
+      best_down_s = std::min(best_down_s, *down_s);
+      test::run_until(
+          t.io, [] { return false; }, 20ms);  // nothing more comes
+      EXPECT_EQ(t.records.size(), virtual_order.size());
+    }
+    EXPECT_NEAR(best_up_s, virtual_up_s, 0.05 * virtual_up_s + 1e-3);
+    EXPECT_NEAR(best_down_s, virtual_down_s, 0.05 * virtual_down_s + 1e-3);
+    const double down_alone_s = sim_link::message_timing(link, kDownBytes).delivery_s;
+    std::cout << "[ measured ] " << spec << ", window 32, 1500 B up and 136 B down at once: the "
+              << "host's delivered at " << virtual_down_s * 1e3 << " ms virtual, "
+              << best_down_s * 1e3 << " ms real (best of 3), waiting "
+              << (virtual_down_s - down_alone_s) * 1e3 << " / "
+              << (best_down_s - down_alone_s) * 1e3
+              << " ms behind the co-processor's, delivered at " << virtual_up_s * 1e3 << " / "
+              << best_up_s * 1e3 << " ms\n";
+  }
 }
 
 }  // namespace

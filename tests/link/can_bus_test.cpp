@@ -348,9 +348,9 @@ TEST(CanBusServerTest, PendingFramesOfTwoClientsGoOutByArbitration) {
 }
 
 TEST(CanBusServerTest, AWriteCompletesOnceFewerThanTheWindowWaitForTheBus) {
-  // 50 kbit/s, 2.7 ms per frame, a window of 3: of 8 frames written at once, 3 complete at the
-  // hand-over, each later one when the frame 3 places ahead of it has crossed (its transmit
-  // confirmation), so a writer that waits for its writes is never more than 3 frames ahead.
+  // 50 kbit/s, 2.7 ms per frame, a window of 3: of 8 frames written at once, 2 complete at the
+  // hand-over, each later one when the frame 2 places ahead of it has crossed (its transmit
+  // confirmation), so a writer that waits for its writes never has more than 3 frames at the bus.
   BusServerThread server(bus("can:50k"));
   boost::asio::io_context io;
   CanBusClientConfig config = client_config(server.path());
@@ -376,9 +376,10 @@ TEST(CanBusServerTest, AWriteCompletesOnceFewerThanTheWindowWaitForTheBus) {
   for (std::size_t k = 0; k < 8; ++k) {
     SCOPED_TRACE(k);
     EXPECT_EQ(done[k].write, k);
-    // Write k (from 0) completes at the confirmation of frame k - 3 (k - 2 frames confirmed);
-    // B has not seen more than that (it gets each frame at the same end time).
-    EXPECT_EQ(done[k].confirmed, k < 3 ? 0 : k - 2);
+    // Write k (from 0) completes at the confirmation of frame k - 2 (k - 1 frames confirmed):
+    // fewer than 3 of the frames up to it wait; B has not seen more than that (it gets each
+    // frame at the same end time).
+    EXPECT_EQ(done[k].confirmed, k < 2 ? 0 : k - 1);
     EXPECT_LE(done[k].received_by_b, done[k].confirmed);
   }
   EXPECT_EQ(confirmed, frames);  // every frame confirmed to its sender, in order
@@ -402,7 +403,7 @@ TEST(CanBusServerTest, AClientThatLeavesDoesNotDisturbTheOthers) {
   CanBusClientChannel a(io, client_config(server.path()));
   CanBusClientChannel b(io, client_config(server.path()));
   CanBusClientConfig config_c = client_config(server.path());
-  config_c.tx_window_frames = 20;  // all 20 writes complete once handed to the server
+  config_c.tx_window_frames = 21;  // all 20 writes complete once handed to the server
   auto c = std::make_unique<CanBusClientChannel>(io, config_c);
   FrameCollector at_a(a), at_b(b);
   std::vector<CanFrame> from_c;
