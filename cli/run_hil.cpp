@@ -31,7 +31,7 @@ struct HilLink {
   std::string coprocessor_link, host_link;  ///< the daemons' --link
   std::vector<std::string> host_args;       ///< more arguments for qlio-host
   fs::path capture;
-  /// SPI: the co-processor (slave) starts first and listens here before the host connects.
+  /// SPI: the co-processor (slave) starts first and listens here before qlio-link connects.
   fs::path slave_socket;
 };
 
@@ -58,8 +58,13 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
     return h;
   }
   if (o.impair != "none" || o.background != "none") {
+    // qlio-link impairs UART and SPI too, but the virtual-time run this one is compared with has
+    // no UART or SPI impairment model (sim_link::validate refuses them there).
     throw common::InputError(fmt::format(
-        "--hil --link '{}': --impair and --background are modelled on CAN links only", spec));
+        "--hil --link '{}': --impair and --background are modelled on CAN links only (the "
+        "virtual-time link has no UART/SPI impairment model; qlio-link --impair impairs UART and "
+        "SPI on its own)",
+        spec));
   }
   if (link.kind == sim_link::LinkKind::kUart) {
     const std::string baud = fmt::format("{:.0f}", link.bitrate_bps);
@@ -72,13 +77,17 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
     return h;
   }
   if (link.kind == sim_link::LinkKind::kSpi) {
-    // No emulator process: the SPI master (the host) clocks the transfers at SCK itself.
-    h.emulator_args.clear();
-    h.slave_socket = dir / "spi.sock";
+    // The co-processor (slave) listens first; qlio-link connects to it and listens for the host
+    // (master), which clocks the transfers through it.
+    h.slave_socket = dir / "spi-slave.sock";
+    const fs::path master_socket = dir / "spi.sock";
     h.capture = dir / "capture.pcapng";
-    h.coprocessor_link = "spi:" + h.slave_socket.string() + "@" + spec.substr(4);
-    h.host_link = h.coprocessor_link;
-    h.host_args = {"--capture", h.capture.string()};
+    h.emulator_args.insert(h.emulator_args.end(),
+                           {"--spi-slave-socket", h.slave_socket.string(), "--spi-master-socket",
+                            master_socket.string(), "--capture", h.capture.string()});
+    const std::string sck = "@" + spec.substr(4);
+    h.coprocessor_link = "spi:" + h.slave_socket.string() + sck;
+    h.host_link = "spi:" + master_socket.string() + sck;
     return h;
   }
   throw common::InputError(fmt::format(
@@ -132,11 +141,12 @@ void wait_for_file(ChildProcess& child, const fs::path& path) {
 void run_processes(const RunOptions& o, const HilLink& link, const HilData& data,
                    const fs::path& dir) {
   std::optional<ChildProcess> emulator;
-  if (!link.emulator_args.empty()) {
+  auto start_emulator = [&] {
     fs::remove(dir / "link.ready");  // a previous run's
     emulator.emplace(find_tool("qlio-link", "link"), link.emulator_args, dir / "link.log");
     wait_for_file(*emulator, dir / "link.ready");
-  }
+  };
+  if (link.slave_socket.empty()) start_emulator();
   auto daemon_args = [&](const std::string& link_spec, const std::string& out) {
     std::vector<std::string> args{"--link",  link_spec, "--source", "bag:" + data.bag, "--profile",
                                   o.profile, "--mode",  o.mode,     "--out",           out};
@@ -157,9 +167,11 @@ void run_processes(const RunOptions& o, const HilLink& link, const HilData& data
     coprocessor.emplace(find_tool("qlio-coprocessor", "daemons"), cop_args,
                         dir / "coprocessor.log");
   } else {
+    fs::remove(link.slave_socket);  // a previous run's
     coprocessor.emplace(find_tool("qlio-coprocessor", "daemons"), cop_args,
                         dir / "coprocessor.log");
     wait_for_file(*coprocessor, link.slave_socket);
+    start_emulator();
     host.emplace(find_tool("qlio-host", "daemons"), host_args, dir / "host.log");
   }
   const auto limit = std::chrono::seconds(static_cast<int>(3 * o.duration_s + 120));

@@ -198,6 +198,17 @@ int run_can(const Options& o, const qlio::sim_link::LinkConfig& link) {
   return 0;
 }
 
+/// The --capture pcapng of a UART or SPI link (none when path is empty): one interface.
+struct LinkCapture {
+  LinkCapture(const std::string& path, uint16_t link_type, const std::string& name) {
+    if (path.empty()) return;
+    writer.emplace(path);
+    interface = writer->add_interface(link_type, name);
+  }
+  std::optional<qlio::link::PcapngWriter> writer;
+  uint32_t interface = 0;
+};
+
 std::string bridge_stats_json(const qlio::link::UartBridgeStats& s) {
   return fmt::format(
       "{{\"frames\": {}, \"bytes\": {}, \"frames_lost\": {}, \"frames_corrupted\": {}, "
@@ -215,15 +226,10 @@ int run_uart(const Options& o, const qlio::sim_link::LinkConfig& link) {
   config.link_paths = {o.dev_coprocessor, o.dev_host};
   boost::asio::io_context io;
   qlio::link::UartBridge bridge(io, config);
-  std::optional<qlio::link::PcapngWriter> capture;
-  uint32_t interface = 0;
-  if (!o.capture.empty()) {
-    capture.emplace(o.capture);
-    interface = capture->add_interface(qlio::link::kLinkTypeUart, "uart");
-  }
+  LinkCapture capture(o.capture, qlio::link::kLinkTypeUart, "uart");
   const WallClock wall;
   bridge.set_frame_hook([&](const qlio::link::UartBridgeFrame& f) {
-    if (!capture) return;
+    if (!capture.writer) return;
     qlio::link::LinkCapturePacket packet;
     packet.kind = qlio::link::CaptureLinkKind::kUart;
     packet.direction = f.from_end == 0 ? qlio::link::CaptureDirection::kCoprocessorToHost
@@ -236,8 +242,8 @@ int run_uart(const Options& o, const qlio::sim_link::LinkConfig& link) {
     }
     if (f.corrupted || f.lost) packet.flags |= qlio::link::kCaptureFlagAltered;
     packet.wire = f.wire;
-    capture->write_packet(interface, wall.from_steady_s(f.t_end_s),
-                          qlio::link::encode_link_packet(packet), f.lost ? "lost" : "");
+    capture.writer->write_packet(capture.interface, wall.from_steady_s(f.t_end_s),
+                                 qlio::link::encode_link_packet(packet), f.lost ? "lost" : "");
   });
   bridge.start();
   announce(o, fmt::format("{} between {} and {}", qlio::sim_link::to_string(link),
@@ -284,27 +290,22 @@ int run_spi(const Options& o, const qlio::sim_link::LinkConfig& link) {
   config.impairments = qlio::sim_link::parse_impairment_spec(o.impair);
   boost::asio::io_context io;
   qlio::link::SpiBridge bridge(io, config);
-  std::optional<qlio::link::PcapngWriter> capture;
-  uint32_t interface = 0;
-  if (!o.capture.empty()) {
-    capture.emplace(o.capture);
-    interface = capture->add_interface(qlio::link::kLinkTypeSpi, "spi");
-  }
+  LinkCapture capture(o.capture, qlio::link::kLinkTypeSpi, "spi");
   const WallClock wall;
   // MOSI goes from the master to the slave: the pseudo-header's direction is MOSI's.
   const qlio::link::CaptureDirection mosi_direction =
       o.spi_master == "host" ? qlio::link::CaptureDirection::kHostToCoprocessor
                              : qlio::link::CaptureDirection::kCoprocessorToHost;
   bridge.set_transfer_hook([&](const qlio::link::SpiBridgeTransfer& t) {
-    if (!capture) return;
+    if (!capture.writer) return;
     qlio::link::LinkCapturePacket packet;  // what each receiver got, at the on-wire select
     packet.kind = qlio::link::CaptureLinkKind::kSpi;
     packet.direction = mosi_direction;
     if (t.altered()) packet.flags |= qlio::link::kCaptureFlagAltered;
     packet.wire = t.mosi;
     packet.miso = t.miso;
-    capture->write_packet(interface, wall.from_steady_s(t.t_select_s),
-                          qlio::link::encode_link_packet(packet), spi_transfer_comment(t));
+    capture.writer->write_packet(capture.interface, wall.from_steady_s(t.t_select_s),
+                                 qlio::link::encode_link_packet(packet), spi_transfer_comment(t));
   });
   std::string failure;
   bridge.set_connected_handler([&] { announce(o, bridge.describe()); });

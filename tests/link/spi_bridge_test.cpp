@@ -101,6 +101,10 @@ void settle(boost::asio::io_context& io, BridgedSpi& b, const std::size_t& sent,
   ASSERT_EQ(b.slave->transfers(), b.master->transfers());
 }
 
+struct BothWays {
+  std::vector<Bytes> at_slave, at_master;
+};
+
 /// Every received message is a sent one, in the order sent (none corrupted, none reordered).
 void expect_subsequence(const std::vector<Bytes>& received, const std::vector<Bytes>& sent) {
   std::size_t next = 0;
@@ -109,6 +113,24 @@ void expect_subsequence(const std::vector<Bytes>& received, const std::vector<By
     ASSERT_LT(next, sent.size()) << "a delivered message matches no sent one (corrupted)";
     ++next;
   }
+}
+
+/// Sends down (master -> slave) and up at once, receives what arrives until both ends finished
+/// sending and the link settled; checks that nothing failed and that what arrived is intact.
+BothWays run_both_ways(boost::asio::io_context& io, BridgedSpi& b, const std::vector<Bytes>& down,
+                       const std::vector<Bytes>& up) {
+  BothWays r;
+  std::size_t sent = 0;
+  send_all(*b.master, down, sent);
+  send_all(*b.slave, up, sent);
+  std::vector<std::error_code> errors;
+  receive_n(*b.slave, down.size(), r.at_slave, errors);
+  receive_n(*b.master, up.size(), r.at_master, errors);
+  settle(io, b, sent, down.size() + up.size());
+  EXPECT_TRUE(errors.empty());
+  expect_subsequence(r.at_slave, down);
+  expect_subsequence(r.at_master, up);
+  return r;
 }
 
 bool valid(const Bytes& transfer) {
@@ -235,19 +257,10 @@ TEST(SpiBridge, BitErrorsAreDroppedByTheReceiversAsTheBridgeRecorded) {
   boost::asio::io_context io;
   BridgedSpi b(io, "ber=1e-4,seed=5");
   constexpr std::size_t kMessages = 600, kBytes = 248;
-  const std::vector<Bytes> down = patterns(kMessages, kBytes, 1000);
-  const std::vector<Bytes> up = patterns(kMessages, kBytes, 5000);
-  std::size_t sent = 0;
-  send_all(*b.master, down, sent);
-  send_all(*b.slave, up, sent);
-  std::vector<Bytes> at_slave, at_master;
-  std::vector<std::error_code> errors;
-  receive_n(*b.slave, kMessages, at_slave, errors);
-  receive_n(*b.master, kMessages, at_master, errors);
-  settle(io, b, sent, 2 * kMessages);
-  EXPECT_TRUE(errors.empty());
-  expect_subsequence(at_slave, down);
-  expect_subsequence(at_master, up);
+  const BothWays r =
+      run_both_ways(io, b, patterns(kMessages, kBytes, 1000), patterns(kMessages, kBytes, 5000));
+  const std::vector<Bytes>& at_slave = r.at_slave;
+  const std::vector<Bytes>& at_master = r.at_master;
   const SpiBridgeStats& s = b.bridge.stats();
   ASSERT_EQ(b.transfers.size(), s.transfers);
   std::size_t intact[2] = {0, 0}, corrupted[2] = {0, 0}, flipped[2] = {0, 0};
@@ -321,18 +334,10 @@ TEST(SpiBridge, EveryLostSegmentIsDetectedByTheReceiver) {
   boost::asio::io_context io;
   BridgedSpi b(io, "loss=0.05,seed=9");
   constexpr std::size_t kMessages = 300, kBytes = 600;  // 248 + 248 + 104
-  const std::vector<Bytes> down = patterns(kMessages, kBytes, 1);
-  const std::vector<Bytes> up = patterns(kMessages, kBytes, 7000);
-  std::size_t sent = 0;
-  send_all(*b.master, down, sent);
-  send_all(*b.slave, up, sent);
-  std::vector<Bytes> at_slave, at_master;
-  std::vector<std::error_code> errors;
-  receive_n(*b.slave, kMessages, at_slave, errors);
-  receive_n(*b.master, kMessages, at_master, errors);
-  settle(io, b, sent, 2 * kMessages);
-  expect_subsequence(at_slave, down);
-  expect_subsequence(at_master, up);
+  const BothWays r =
+      run_both_ways(io, b, patterns(kMessages, kBytes, 1), patterns(kMessages, kBytes, 7000));
+  const std::vector<Bytes>& at_slave = r.at_slave;
+  const std::vector<Bytes>& at_master = r.at_master;
   const SpiBridgeStats& s = b.bridge.stats();
   ASSERT_GT(s.mosi.segments_lost, 20u) << "the run must exercise loss";
   ASSERT_GT(s.miso.segments_lost, 20u) << "the run must exercise loss";
