@@ -365,12 +365,18 @@ TEST(SpiBridge, EveryLostSegmentIsDetectedByTheReceiver) {
       at_master.size(), static_cast<unsigned long long>(s.ready_restored));
 }
 
-/// A raw Unix stream client (a misbehaving master).
-int connect_raw(const std::string& path) {
-  const int fd = ::socket(AF_UNIX, SOCK_STREAM, 0);
-  sockaddr_un address{};
+/// A Unix stream socket and the address of path.
+int raw_socket(const std::string& path, sockaddr_un& address) {
+  address = sockaddr_un{};
   address.sun_family = AF_UNIX;
   path.copy(address.sun_path, sizeof(address.sun_path) - 1);
+  return ::socket(AF_UNIX, SOCK_STREAM, 0);
+}
+
+/// A raw Unix stream client (a misbehaving master).
+int connect_raw(const std::string& path) {
+  sockaddr_un address;
+  const int fd = raw_socket(path, address);
   EXPECT_EQ(::connect(fd, reinterpret_cast<const sockaddr*>(&address), sizeof(address)), 0);
   return fd;
 }
@@ -415,10 +421,8 @@ TEST(SpiBridge, AMalformedMessageEndsTheBridgeAfterWhatWasAlreadyForwarded) {
 
 /// A raw Unix stream server (a misbehaving slave); returns the listening fd.
 int listen_raw(const std::string& path) {
-  const int fd = ::socket(AF_UNIX, SOCK_STREAM, 0);
-  sockaddr_un address{};
-  address.sun_family = AF_UNIX;
-  path.copy(address.sun_path, sizeof(address.sun_path) - 1);
+  sockaddr_un address;
+  const int fd = raw_socket(path, address);
   EXPECT_EQ(::bind(fd, reinterpret_cast<const sockaddr*>(&address), sizeof(address)), 0);
   EXPECT_EQ(::listen(fd, 1), 0);
   return fd;
