@@ -57,16 +57,16 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
 constexpr const char* kLinkedCsvHeader =
     "stamp_s,scan_id,fused,points_in,points_preprocessed,points_downsampled,matches,in_range,"
     "measurements,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,host_ms,"
-    "encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms\n";
+    "encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms,abandoned\n";
 
 void write_row(std::ostream& out, const pipeline::LinkedScan& s) {
   out << fmt::format(
       "{:.9f},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},"
-      "{:.4f},{:.4f}\n",
+      "{:.4f},{:.4f},{}\n",
       s.t_k.sec(), s.scan_id, s.fused ? 1 : 0, s.points_in, s.points_preprocessed,
       s.points_downsampled, s.matches, s.in_range, s.measurements, s.groups, s.message_bytes,
       s.wire_bits, s.frames, s.iterations, s.coprocessor_ms, s.host_ms, s.encode_ms, s.decode_ms,
-      s.update_ms, 1e3 * s.link_s, 1e3 * s.latency_s, 1e3 * s.cycle_s);
+      s.update_ms, 1e3 * s.link_s, 1e3 * s.latency_s, 1e3 * s.cycle_s, s.abandoned);
 }
 
 struct LinkedResult {
@@ -130,6 +130,8 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
       {"scans", result.estimate.size()},
       {"scans_dropped", run.scans_dropped()},
       {"rejected_messages", run.rejected_messages()},
+      {"scans_abandoned", run.scans_abandoned()},
+      {"scans_timed_out", run.scans_timed_out()},
       {"diverged", result.diverged},
       {"error", result.error},
       {"measurements_per_scan_mean", mean(meas)},
@@ -187,10 +189,12 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
 void print_linked(const nlohmann::json& j) {
   std::cout << fmt::format("qlio run ({} over {}): {}\n", j["mode"].get<std::string>(),
                            j["link"].get<std::string>(), j["source"].get<std::string>());
-  std::cout << fmt::format("  scans          {} fused ({} dropped, {} rejected messages){}\n",
-                           j["scans"].get<int64_t>(), j["scans_dropped"].get<int64_t>(),
-                           j["rejected_messages"].get<int64_t>(),
-                           j["diverged"].get<bool>() ? "  DIVERGED" : "");
+  std::cout << fmt::format(
+      "  scans          {} fused ({} dropped, {} abandoned, {} timed out, {} rejected "
+      "messages){}\n",
+      j["scans"].get<int64_t>(), j["scans_dropped"].get<int64_t>(),
+      j["scans_abandoned"].get<int64_t>(), j["scans_timed_out"].get<int64_t>(),
+      j["rejected_messages"].get<int64_t>(), j["diverged"].get<bool>() ? "  DIVERGED" : "");
   std::cout << fmt::format(
       "  per scan       {:.1f} measurements in {:.1f} groups, {:.0f} B mean / {:.0f} B max, "
       "{:.0f} bits on the wire\n",

@@ -112,8 +112,9 @@ void hil_section(std::ostream& md, const RunReportContent& c) {
 void linked_section(std::ostream& md, const nlohmann::json& r) {
   md << "## Link (virtual time)\n\n";
   table_header(md, {"figure", "value"});
-  table_row(md,
-            {"scans fused / dropped", text_of(r, "scans") + " / " + text_of(r, "scans_dropped")});
+  table_row(md, {"scans fused / dropped / abandoned / timed out",
+                 text_of(r, "scans") + " / " + text_of(r, "scans_dropped") + " / " +
+                     text_of(r, "scans_abandoned") + " / " + text_of(r, "scans_timed_out")});
   table_row(md, {"measurements per scan (mean)", fixed(r, "measurements_per_scan_mean", 1)});
   table_row(md, {"bytes per scan (mean)", fixed(r, "bytes_per_scan_mean", 1)});
   table_row(md, {"bits on the wire per scan (mean)", fixed(r, "wire_bits_per_scan_mean", 1)});

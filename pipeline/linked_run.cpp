@@ -152,11 +152,12 @@ void LinkedRun::handle_delivery(const sim_link::Delivery& d) {
   totals_.wire_bits += d.wire_bits;
   totals_.frames += d.frames;
   totals_.error_frames += d.error_frames;
+  const protocol::Header h = header_of(message.bytes);
   if (d.lost) {  // the receiver dropped it (CAN loss): it never arrives
     ++totals_.messages_lost;
+    lost_.push_back({h.type, h.scan_id});
     return;
   }
-  const protocol::Header h = header_of(message.bytes);
   if (message.from == Side::kCoprocessor && carries_scan(h.type)) {
     LinkedScan& scan = scans_[h.scan_id];
     scan.wire_bits = d.wire_bits;
@@ -199,6 +200,12 @@ void LinkedRun::add(const common::SensorEvent& event) {
 
 void LinkedRun::finish() {
   deliver_until(std::numeric_limits<double>::infinity());  // the link drains
+  if (split_host_) {
+    // What still waits for the host now never gets an answer: every scan ends mapped or
+    // abandoned.
+    coprocessor_->abandon_pending();
+    collect_reports(busy_until_s_[0]);
+  }
   if (central_host_) {
     run_on(Side::kHost, busy_until_s_[1], [&] {
       central_host_->finish();
@@ -226,10 +233,19 @@ void LinkedRun::collect_reports(double done_s) {
     scan.map_insert_ms = r.times.map_insert_ms;
     scan.coprocessor_ms = sum(r.times);
   }
+  for (const auto& a : coprocessor_->take_abandoned()) {
+    timelines_[a.scan_id].cop_done_s = done_s;  // the co-processor is done with it
+    LinkedScan& scan = scans_[a.scan_id];
+    scan.scan_id = a.scan_id;
+    scan.t_k = a.t_k;
+    scan.abandoned = std::string(coprocessor::to_string(a.reason));
+  }
   if (split_host_) {
     for (const auto& r : split_host_->take_reports()) {
       timelines_[r.scan_id].host_done_s = done_s;
       LinkedScan& scan = scans_[r.scan_id];
+      scan.scan_id = r.scan_id;  // also when its STATE_UPDATE was lost
+      scan.t_k = r.t_k;
       scan.fused = true;
       scan.pose = r.pose;
       scan.iterations = r.iterations;
@@ -286,6 +302,12 @@ int64_t LinkedRun::scans_dropped() const {
 int64_t LinkedRun::rejected_messages() const {
   return coprocessor_->rejected_messages() +
          (split_host_ ? split_host_->rejected_messages() : central_host_->rejected_messages());
+}
+
+int64_t LinkedRun::scans_abandoned() const { return coprocessor_->scans_abandoned(); }
+
+int64_t LinkedRun::scans_timed_out() const {
+  return split_host_ ? split_host_->scans_timed_out() : 0;
 }
 
 std::string LinkedRun::last_error() const {

@@ -58,6 +58,9 @@ struct LinkedScan {
   uint32_t scan_id = 0;
   common::Stamp t_k;
   bool fused = false;  ///< the host produced a posterior for it
+  /// Split modes: the co-processor gave it up (a lost message, the host's measurement timeout,
+  /// the pending bound, or the end of the run): coprocessor::to_string of the reason, else empty.
+  std::string abandoned;
   common::StampedPose pose;
   std::size_t points_in = 0, points_preprocessed = 0, points_downsampled = 0;
   std::size_t matches = 0, in_range = 0, measurements = 0, groups = 0;
@@ -102,11 +105,21 @@ class LinkedRun {
   std::vector<LinkedScan> take_scans();
 
   const LinkTotals& totals() const { return totals_; }
+  /// The messages the link lost (CAN loss impairment), in the order they were lost.
+  struct LostMessage {
+    protocol::MessageType type = protocol::MessageType::kHeartbeat;
+    uint32_t scan_id = 0;
+  };
+  const std::vector<LostMessage>& lost_messages() const { return lost_; }
   /// The link (CAN: its bus model's counters, background traffic included).
   const sim_link::VirtualLink& link() const { return link_; }
   double virtual_time_s() const { return now_s_; }
   int64_t scans_dropped() const;  ///< before the link was up / before the IMU initialization
   int64_t rejected_messages() const;
+  /// Split modes: scans the co-processor gave up (each once) and the host's measurement
+  /// timeouts (docs/qlio.md, "Lost messages"); 0 otherwise.
+  int64_t scans_abandoned() const;
+  int64_t scans_timed_out() const;
   std::string last_error() const;
   const LinkedRunConfig& config() const { return config_; }
 
@@ -145,6 +158,7 @@ class LinkedRun {
   double now_s_ = 0;
   double busy_until_s_[2] = {0, 0};
   LinkTotals totals_;
+  std::vector<LostMessage> lost_;
   std::map<uint32_t, LinkedScan> scans_;
   std::map<uint32_t, Timeline> timelines_;
   uint32_t next_complete_ = 1;  ///< scans are completed in id order

@@ -8,6 +8,7 @@
 #include <iostream>
 #include <map>
 #include <random>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -16,6 +17,7 @@
 #include "pipeline/lio_profile.hpp"
 #include "protocol/codec.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "sim_link/impairments.hpp"
 
 namespace qlio::pipeline {
 namespace {
@@ -321,6 +323,91 @@ TEST(LinkedRun, BitsAreCountedFromWhatCrossedTheLink) {
 
 // The central baseline over the link is the float LIO: the same poses as CentralOdometry fed the
 // same events in one process.
+// A lossy CAN link: every message the bus model lost costs exactly the scan it belonged to, and
+// nothing else. The oracle is the link's own record of what it lost: a lost POSE_REQUEST,
+// POSE_RESPONSE or MEASUREMENTS leaves its scan unfused; a lost STATE_UPDATE leaves it fused on
+// the host but out of the co-processor's map; each of those scans is abandoned once by the
+// co-processor; the run goes on to the end of the data.
+TEST(LinkedRun, EveryLostMessageCostsExactlyItsScan) {
+  const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
+  LinkedRunConfig config = livox_config(RunMode::kQlio, "can:1M");
+  config.link.impairments = sim_link::parse_impairment_spec("loss=0.002,seed=5");
+  LinkedRun run(config, {});
+  std::vector<LinkedScan> scans;
+  for (const auto& event : seq.events) {
+    run.add(event);
+    for (auto& s : run.take_scans()) scans.push_back(std::move(s));
+  }
+  run.finish();
+  for (auto& s : run.take_scans()) scans.push_back(std::move(s));
+
+  std::set<uint32_t> unfused_by_loss, unmapped_by_loss;
+  std::size_t lost_replies = 0;  // POSE_RESPONSE or MEASUREMENTS: the host times the scan out
+  for (const auto& lost : run.lost_messages()) {
+    switch (lost.type) {
+      case protocol::MessageType::kPoseResponse:
+      case protocol::MessageType::kMeasurements:
+        ++lost_replies;
+        [[fallthrough]];
+      case protocol::MessageType::kPoseRequest:
+        unfused_by_loss.insert(lost.scan_id);
+        [[fallthrough]];
+      case protocol::MessageType::kStateUpdate:
+        unmapped_by_loss.insert(lost.scan_id);
+        break;
+      default:
+        break;
+    }
+  }
+  ASSERT_EQ(run.totals().messages_lost, run.lost_messages().size());
+  ASSERT_GE(unmapped_by_loss.size(), 3u) << "too few losses for the test to mean anything";
+
+  // The scans still waiting when the data ended are abandoned as run_ended (the host's timeout
+  // needs IMU past t_k + measurement_timeout_s, which did not come): the oracle leaves them out.
+  std::set<uint32_t> seen, unfused, abandoned, run_ended;
+  uint32_t last_fused = 0;
+  for (const auto& s : scans) {
+    EXPECT_TRUE(seen.insert(s.scan_id).second) << "scan " << s.scan_id << " reported twice";
+    EXPECT_TRUE(s.fused || !s.abandoned.empty()) << "scan " << s.scan_id << " vanished";
+    if (s.abandoned == "run_ended") {
+      run_ended.insert(s.scan_id);
+      continue;
+    }
+    if (!s.fused) unfused.insert(s.scan_id);
+    if (!s.abandoned.empty()) abandoned.insert(s.scan_id);
+    if (s.fused) last_fused = std::max(last_fused, s.scan_id);
+  }
+  const auto without_run_end = [&](std::set<uint32_t> ids) {
+    for (const uint32_t id : run_ended) ids.erase(id);
+    return ids;
+  };
+  EXPECT_EQ(unfused, without_run_end(unfused_by_loss));
+  EXPECT_EQ(abandoned, without_run_end(unmapped_by_loss));
+  EXPECT_EQ(run.scans_abandoned(), static_cast<int64_t>(abandoned.size() + run_ended.size()));
+  std::size_t replies_lost_before_the_end = 0;
+  for (const auto& lost : run.lost_messages()) {
+    replies_lost_before_the_end += (lost.type == protocol::MessageType::kPoseResponse ||
+                                    lost.type == protocol::MessageType::kMeasurements) &&
+                                   !run_ended.contains(lost.scan_id);
+  }
+  EXPECT_EQ(run.scans_timed_out(), static_cast<int64_t>(replies_lost_before_the_end));
+  EXPECT_LE(lost_replies, replies_lost_before_the_end + run_ended.size());
+  // The run went on after the losses: the run-ended scans are the last ones, less than a second
+  // of them, and scans after the first loss were fused.
+  ASSERT_FALSE(scans.empty());
+  EXPECT_EQ(scans.size() + static_cast<std::size_t>(run.scans_dropped()), seq.scans);
+  if (!run_ended.empty()) {
+    EXPECT_GT(*run_ended.begin(), last_fused);
+  }
+  EXPECT_LE(run_ended.size(), 10u);
+  EXPECT_GT(last_fused, *unfused_by_loss.begin());
+  std::cout << "[ measured ] can:1M loss=0.002: " << scans.size() << " scans, "
+            << scans.size() - unfused.size() - run_ended.size() << " fused, "
+            << run.totals().messages_lost << " messages lost, " << abandoned.size()
+            << " abandoned for a loss, " << run_ended.size() << " at the run's end, "
+            << run.scans_timed_out() << " timed out\n";
+}
+
 TEST(LinkedRun, CentralOverTheLinkIsTheInProcessOdometry) {
   const Sequence& seq = sequence("mcd-livox", "day02", 3.0);
   const LinkedRunConfig config = livox_config(RunMode::kCentral, "ideal");
