@@ -69,8 +69,9 @@ class RealTimeCanBus::Impl : public std::enable_shared_from_this<Impl> {
     const bool was_delaying = !delayed_.empty();
     for (const sim_link::CanTransmission& tx : model_.advance_to(t_s)) {
       if (closed_) return;
-      RealTimeCanDelivery d{tx.node,    from_bus_frame(tx.frame), tx.t_start_s,
-                            tx.t_end_s, to_ns(tx.t_end_s),        tx.lost};
+      RealTimeCanDelivery d{tx.node,     from_bus_frame(tx.frame), tx.t_start_s,
+                            tx.t_end_s,  to_ns(tx.t_end_s),        tx.lost,
+                            tx.t_ready_s};
       if (delayed_.empty() && tx.t_deliver_s <= tx.t_end_s) {
         handler_(d);
       } else {  // a delay impairment: handed over at t_deliver_s (in order)

@@ -28,6 +28,8 @@ struct RealTimeCanDelivery {
   /// Lost at the receivers (the model's loss impairment): it crossed the bus, but the driver
   /// does not deliver it.
   bool lost = false;
+  /// When the frame was submitted to the bus (its arrival), seconds since the bus started.
+  double t_ready_s = 0.0;
 };
 
 /// Not thread safe: use it from its io_context's thread.

@@ -2,6 +2,7 @@
 // sim_link::CanBusModel on the steady clock), and the real-time bus against the virtual-time link
 // that runs the same model: one model, two clocks.
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -288,13 +289,27 @@ TEST(CanBusOneModelTwoClocks, ARealTimeMessageTakesTheVirtualTimeDelivery) {
             << " ms)\n";
 }
 
+/// A frame order as runs of one node's frames: "0:7E0 x1, 1:7E8 x2, ..." (readable failures).
+std::string runs(const std::vector<std::pair<std::size_t, uint32_t>>& order) {
+  std::string out;
+  for (std::size_t i = 0; i < order.size();) {
+    std::size_t j = i;
+    while (j < order.size() && order[j] == order[i]) ++j;
+    out += (out.empty() ? "" : ", ") + std::to_string(order[i].first) + ":" +
+           fmt::format("{:X}", order[i].second) + " x" + std::to_string(j - i);
+    i = j;
+  }
+  return out;
+}
+
 TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrder) {
   // The co-processor's 1500 bytes (0x7E0) and the host's 136 (0x7E8) sent at once, in virtual
   // time (VirtualLink, record_can_frames) and in real time (two IsoTpTransports over
   // CanBusClientChannels with the same 32-frame window on a CanBusServer, its capture hook).
   // The frames cross in the same order, node and id: the FFs, the host's FC, the co-processor's,
   // then the co-processor's CFs (its window keeps them queued, the lower id wins every
-  // arbitration), then the host's. The deliveries agree within 5 % (a loaded machine delays
+  // arbitration), then the host's, in every run where the co-processor kept its queue filled
+  // (up to 10 runs until 3 such runs). The deliveries agree within 5 % (a loaded machine delays
   // single turnarounds by ms, as in can_bus_isotp_test) plus 1 ms (the wake-ups of the first
   // write and of the receiver, which the virtual clock does not have).
   constexpr std::size_t kUpBytes = 1500, kDownBytes = 136;
@@ -321,7 +336,8 @@ TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrd
 
     IsoTpBus t(sim_link::can_bus_config(link), 1.0);
     double best_up_s = 1e9, best_down_s = 1e9;
-    for (int run = 0; run < 3; ++run) {
+    int runs_kept_up = 0, run = 0;
+    for (; run < 10 && runs_kept_up < 3; ++run) {
       SCOPED_TRACE("run " + std::to_string(run));
       t.records.clear();
       std::optional<double> up_s, down_s;
@@ -346,16 +362,42 @@ TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrd
       EXPECT_EQ(got_up, sent_up);
       EXPECT_EQ(got_down, sent_down);
       ASSERT_TRUE(test::run_until(t.io, [&] { return t.records.size() >= virtual_order.size(); }));
+      test::run_until(
+          t.io, [] { return false; }, 20ms);  // nothing more comes
+      ASSERT_EQ(t.records.size(), virtual_order.size());
       // The server numbers nodes in accept order: a (the co-processor's end) connected first.
       std::vector<std::pair<std::size_t, uint32_t>> real_order;
       for (const CanBusServerRecord& r : t.records) real_order.emplace_back(r.node, r.frame.id);
-      EXPECT_EQ(real_order, virtual_order);
+      // Did the co-processor keep its FIFO at the bus filled from its first CF on (each of its
+      // frames there before its previous one ended)? A loaded machine can hold the process off
+      // the CPU for longer than its queued frames last (the server's model runs on the steady
+      // clock meanwhile): then a host frame may cross in between, but only when the
+      // co-processor had no frame waiting (the bus rules, checked on the server's record).
+      const std::size_t cop = t.records.front().node;
+      bool kept_up = true;
+      std::optional<std::size_t> previous;
+      for (std::size_t i = 0; i < t.records.size(); ++i) {
+        const CanBusServerRecord& r = t.records[i];
+        if (r.node != cop) {
+          for (std::size_t j = i + 1; j < t.records.size(); ++j) {
+            if (t.records[j].node == cop) {
+              EXPECT_GE(t.records[j].t_ready_s, r.t_start_s) << "host frame " << i;
+              break;
+            }
+          }
+          continue;
+        }
+        if (previous && i > 3 && r.t_ready_s > t.records[*previous].t_end_s) kept_up = false;
+        previous = i;
+      }
+      if (!kept_up) continue;
+      ++runs_kept_up;
+      EXPECT_EQ(runs(real_order), runs(virtual_order));
       best_up_s = std::min(best_up_s, *up_s);
       best_down_s = std::min(best_down_s, *down_s);
-      test::run_until(
-          t.io, [] { return false; }, 20ms);  // nothing more comes
-      EXPECT_EQ(t.records.size(), virtual_order.size());
     }
+    ASSERT_GE(runs_kept_up, 1) << "the co-processor's queue ran dry in every one of " << run
+                               << " runs (a machine too loaded for real time)";
     EXPECT_NEAR(best_up_s, virtual_up_s, 0.05 * virtual_up_s + 1e-3);
     EXPECT_NEAR(best_down_s, virtual_down_s, 0.05 * virtual_down_s + 1e-3);
     const double down_alone_s = sim_link::message_timing(link, kDownBytes).delivery_s;
@@ -365,7 +407,8 @@ TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrd
               << (virtual_down_s - down_alone_s) * 1e3 << " / "
               << (best_down_s - down_alone_s) * 1e3
               << " ms behind the co-processor's, delivered at " << virtual_up_s * 1e3 << " / "
-              << best_up_s * 1e3 << " ms\n";
+              << best_up_s * 1e3 << " ms (" << runs_kept_up << " of " << run
+              << " runs kept the co-processor's queue filled)\n";
   }
 }
 
