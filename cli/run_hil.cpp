@@ -258,6 +258,8 @@ void run_hil(const RunOptions& options) {
       {"capture", link.capture.string()},
       {"scans_replayed", cop["scans_replayed"]},
       {"scans_fused", cop["scans_fused"]},
+      {"scans_abandoned", cop.value("scans_abandoned", 0)},
+      {"scans_timed_out", host.value("scans_timed_out", 0)},
       {"latency_ms", cop["latency"]},
       {"coprocessor_transport", cop["transport_stats"]},
       {"host_transport", host["transport_stats"]},
@@ -282,9 +284,10 @@ void run_hil(const RunOptions& options) {
     std::cout << report.dump(2) << "\n";
     return;
   }
-  std::cout << fmt::format("qlio run --hil over {}: {} of {} scans fused\n", o.link,
-                           report["scans_fused"].get<int64_t>(),
-                           report["scans_replayed"].get<int64_t>());
+  std::cout << fmt::format(
+      "qlio run --hil over {}: {} of {} scans fused ({} abandoned, {} timed out)\n", o.link,
+      report["scans_fused"].get<int64_t>(), report["scans_replayed"].get<int64_t>(),
+      report["scans_abandoned"].get<int64_t>(), report["scans_timed_out"].get<int64_t>());
   std::cout << fmt::format("  latency per scan   p50 {:.1f} ms, p99 {:.1f} ms\n",
                            cop["latency"]["p50_ms"].get<double>(),
                            cop["latency"]["p99_ms"].get<double>());
