@@ -26,7 +26,7 @@ qlio_add_test_binary(dataset RosBag::RosBag)
 qlio_add_test_binary(protocol)
 qlio_add_test_binary(sim_link)
 qlio_add_test_binary(link  # capture tests encode real QLIO messages
-  SERIAL "CanBusServerTest.*:CanBusClientTest.*:SpiTransport.*:SpiTransportPacing.*:UartTransport.*:UartTransportPacing.*:UartBridge.*:*CanBusIsoTp.*:*UartBridgePacing.*:*SpiBridge.*:*SpiBridgePacing.*:*TransportSuite.*:*CanChannelSuite.*"
+  SERIAL "CanBusServerTest.*:CanBusClientTest.*:SpiTransport.*:SpiTransportPacing.*:UartTransport.*:UartTransportPacing.*:UartBridge.*:*CanBusIsoTp.*:*UartBridgePacing.*:*SpiBridge.*:*SpiBridgePacing.*:CanBusOneModelTwoClocks.*:CanBusIsoTpTimers.*:*TransportSuite.*:*CanChannelSuite.*"
   qlio::protocol)
 qlio_add_test_binary(coprocessor qlio::dataset qlio::host)  # the wired-node tests run a real host
 qlio_add_test_binary(host qlio::dataset)
