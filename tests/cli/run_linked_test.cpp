@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -23,6 +24,7 @@ nlohmann::json read_json(const std::filesystem::path& path) {
 struct Csv {
   std::map<std::string, std::size_t> column;
   std::vector<std::vector<double>> rows;
+  std::vector<std::string> abandoned;  ///< the text column: why the co-processor gave a scan up
   double at(std::size_t row, const std::string& name) const {
     return rows[row].at(column.at(name));
   }
@@ -38,10 +40,21 @@ Csv read_csv(const std::filesystem::path& path) {
     csv.column[name] = csv.column.size();
   }
   while (std::getline(in, line)) {
-    std::istringstream fields(line);
+    std::vector<std::string> fields(1);
+    for (const char c : line) {  // keeps empty fields, the last one too
+      if (c == ',') {
+        fields.emplace_back();
+      } else {
+        fields.back() += c;
+      }
+    }
+    EXPECT_EQ(fields.size(), csv.column.size()) << line;
     std::vector<double> row;
-    for (std::string f; std::getline(fields, f, ',');) row.push_back(std::stod(f));
-    EXPECT_EQ(row.size(), csv.column.size()) << line;
+    for (std::size_t i = 0; i < fields.size(); ++i) {
+      const bool text = csv.column.contains("abandoned") && i == csv.column.at("abandoned");
+      if (text) csv.abandoned.push_back(fields[i]);
+      row.push_back(text ? std::nan("") : std::stod(fields[i]));
+    }
     csv.rows.push_back(std::move(row));
   }
   return csv;
@@ -66,6 +79,12 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
 
   const Csv csv = read_csv(out / "scans.csv");
   ASSERT_GT(csv.rows.size(), 30u);
+  // No loss on this link: nothing abandoned, nothing timed out.
+  ASSERT_EQ(csv.abandoned.size(), csv.rows.size());
+  EXPECT_EQ(std::count(csv.abandoned.begin(), csv.abandoned.end(), ""),
+            static_cast<std::ptrdiff_t>(csv.rows.size()));
+  EXPECT_EQ(summary["scans_abandoned"].get<int64_t>(), 0);
+  EXPECT_EQ(summary["scans_timed_out"].get<int64_t>(), 0);
   double bytes = 0, meas = 0, bytes_max = 0;
   std::size_t fused = 0, measured = 0;
   for (std::size_t i = 0; i < csv.rows.size(); ++i) {
