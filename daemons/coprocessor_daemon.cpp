@@ -40,6 +40,7 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
           {"transport_stats", to_json(r.transport)},
           {"rejected_messages", r.rejected_messages},
           {"send_errors", r.send_errors},
+          {"sends_lost", r.sends_lost},
           {"timed_out", r.timed_out},
           {"max_replay_late_ms", r.max_replay_late_ms},
           {"replay_start_steady_ns", r.replay_start_steady_ns},
@@ -81,6 +82,7 @@ void CoprocessorDaemon::stop() {
 }
 
 void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
+  ++messages_received_;
   const auto now = SteadyClock::now();
   if (const std::optional<double> t_remote_s = heartbeat_time_s(bytes)) {
     on_pong(*t_remote_s, now);
@@ -193,7 +195,13 @@ void CoprocessorDaemon::check_done() {
     finish(false);
     return;
   }
-  link_.drain(config_.drain_timeout_s, [this] { finish(true); });
+  if (!link_.draining()) received_at_drain_ = messages_received_;
+  // Scans still waiting when the drain ends: on a lossy link the host may never answer them (its
+  // measurement timeout needs IMU past their end, and its replay ended with ours), so they are
+  // abandoned (run_ended) and the run ends normally while the host still talks to us; a host
+  // that said nothing during the whole drain is a failed run (timed_out, exit code 2).
+  link_.drain(config_.drain_timeout_s,
+              [this] { finish(messages_received_ == received_at_drain_); });
 }
 
 void CoprocessorDaemon::finish(bool timed_out) {
@@ -221,6 +229,7 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.transport_name = link_.transport().describe();
   r.rejected_messages = node_.rejected_messages();
   r.send_errors = link_.send_errors();
+  r.sends_lost = link_.sends_lost();
   r.timed_out = timed_out_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();
   if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());

@@ -68,6 +68,7 @@ struct CoprocessorDaemonReport {
   std::string transport_name;
   int64_t rejected_messages = 0;
   uint64_t send_errors = 0;
+  uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
   bool timed_out = false;
   double max_replay_late_ms = 0.0;
   /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
@@ -135,6 +136,8 @@ class CoprocessorDaemon {
   bool pinging_ = false;
   std::size_t scans_replayed_ = 0, scans_fused_ = 0;
   bool finished_ = false, timed_out_ = false;
+  uint64_t messages_received_ = 0;  ///< from the host, pongs included
+  uint64_t received_at_drain_ = 0;  ///< messages_received_ when the drain started
 };
 
 }  // namespace qlio::daemons

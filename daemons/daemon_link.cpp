@@ -2,6 +2,8 @@
 
 #include <chrono>
 
+#include "link/errors.hpp"
+
 namespace qlio::daemons {
 
 DaemonLink::DaemonLink(boost::asio::io_context& io, link::Transport& transport)
@@ -33,7 +35,13 @@ void DaemonLink::send(link::Bytes message, SentHandler on_sent) {
   transport_.async_send(std::move(message),
                         [this, alive, on_sent = std::move(on_sent)](std::error_code ec) {
                           if (alive.expired()) return;
-                          if (ec) ++send_errors_;
+                          // No flow control in time: the link lost the FF or its FC (a
+                          // loss the impairment or a real bus causes), not a broken link.
+                          if (ec == link::LinkErrc::kTimeoutBs) {
+                            ++sends_lost_;
+                          } else if (ec) {
+                            ++send_errors_;
+                          }
                           if (on_sent && !closed_) on_sent(ec);
                         });
 }

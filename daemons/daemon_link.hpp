@@ -37,7 +37,10 @@ class DaemonLink {
   void close();
 
   bool closed() const { return closed_; }
+  bool draining() const { return draining_; }
+  /// Failed sends, except those the link lost (ISO-TP N_Bs: sends_lost).
   uint64_t send_errors() const { return send_errors_; }
+  uint64_t sends_lost() const { return sends_lost_; }
   const link::Transport& transport() const { return transport_; }
 
  private:
@@ -47,6 +50,7 @@ class DaemonLink {
   boost::asio::steady_timer drain_timer_;
   bool draining_ = false, closed_ = false;
   uint64_t send_errors_ = 0;
+  uint64_t sends_lost_ = 0;
   MessageHandler on_message_;
   std::function<void()> on_end_;
   std::shared_ptr<bool> alive_ = std::make_shared<bool>(true);  ///< handlers hold a weak_ptr

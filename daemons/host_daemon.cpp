@@ -22,6 +22,7 @@ nlohmann::json to_json(const HostDaemonReport& r) {
           {"transport_stats", to_json(r.transport)},
           {"rejected_messages", r.rejected_messages},
           {"send_errors", r.send_errors},
+          {"sends_lost", r.sends_lost},
           {"timed_out", r.timed_out},
           {"max_replay_late_ms", r.max_replay_late_ms},
           {"replay_start_steady_ns", r.replay_start_steady_ns},
@@ -96,6 +97,7 @@ HostDaemonReport HostDaemon::report() const {
   r.scans_timed_out = node_.scans_timed_out();
   r.last_timeout = node_.last_timeout();
   r.send_errors = link_.send_errors();
+  r.sends_lost = link_.sends_lost();
   r.timed_out = timed_out_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();
   if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());

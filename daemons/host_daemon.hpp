@@ -43,7 +43,8 @@ struct HostDaemonReport {
   std::string transport_name;
   int64_t rejected_messages = 0;
   uint64_t send_errors = 0;
-  bool timed_out = false;  ///< ended by the drain timeout, not by the peer closing the link
+  uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
+  bool timed_out = false;   ///< ended by the drain timeout, not by the peer closing the link
   double max_replay_late_ms = 0.0;
   /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
   /// compares two processes on one machine only; 0: it never started).
