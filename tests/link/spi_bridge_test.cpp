@@ -33,6 +33,19 @@ using test::receive_n;
 using test::run_until;
 using test::spi_socket_path;
 
+/// How a bridge ended: set by its done handler (watch_end).
+struct BridgeEnd {
+  bool done = false;
+  std::string error;
+};
+
+void watch_end(SpiBridge& bridge, BridgeEnd& end) {
+  bridge.set_done_handler([&end](const std::string& error) {
+    end.done = true;
+    end.error = error;
+  });
+}
+
 /// The slave listening, the bridge between, the master connected to the bridge; the bridge's
 /// transfers recorded. master_sck_hz: the master's own clock (the bridge's is config's).
 struct BridgedSpi {
@@ -395,12 +408,9 @@ TEST(SpiBridge, AMalformedMessageEndsTheBridgeAfterWhatWasAlreadyForwarded) {
   config.master_socket_path = spi_socket_path("mm");
   config.link = slave_config;
   SpiBridge bridge(io, config);
-  std::string error;
-  bool done = false;
-  bridge.set_done_handler([&](const std::string& e) {
-    done = true;
-    error = e;
-  });
+  BridgeEnd end;
+  watch_end(bridge, end);
+  auto& [done, error] = end;
   bridge.start();
   const int fd = connect_raw(config.master_socket_path);
   const Bytes message = pattern(100, 3);
@@ -436,13 +446,11 @@ TEST(SpiBridge, AMisoWithoutSelectEndsTheBridge) {
   config.link.socket_path = spi_socket_path("os");
   const int listener = listen_raw(config.link.socket_path);
   SpiBridge bridge(io, config);
-  std::string error;
-  bool done = false, connected = false;
+  BridgeEnd end;
+  watch_end(bridge, end);
+  auto& [done, error] = end;
+  bool connected = false;
   bridge.set_connected_handler([&] { connected = true; });
-  bridge.set_done_handler([&](const std::string& e) {
-    done = true;
-    error = e;
-  });
   bridge.start();
   ASSERT_TRUE(run_until(io, [&] { return connected; }));
   const int fd = ::accept(listener, nullptr, nullptr);
@@ -474,12 +482,9 @@ TEST(SpiBridge, ASlaveThatNeverAppearsIsNamed) {
   config.link.socket_path = spi_socket_path("ns");
   config.connect_timeout_s = 0.1;
   SpiBridge bridge(io, config);
-  std::string error;
-  bool done = false;
-  bridge.set_done_handler([&](const std::string& e) {
-    done = true;
-    error = e;
-  });
+  BridgeEnd end;
+  watch_end(bridge, end);
+  auto& [done, error] = end;
   const auto start = Clock::now();
   bridge.start();
   ASSERT_TRUE(run_until(io, [&] { return done; }));

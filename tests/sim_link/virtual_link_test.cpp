@@ -364,6 +364,24 @@ TEST(VirtualLinkCanBus, ImpairmentsOnOtherLinksAreRefused) {
 // A POSE_RESPONSE: the 8-byte protocol header and its 128-byte body (protocol/messages.hpp).
 constexpr std::size_t kPoseResponseBytes = 8 + 128;
 
+/// A 1500 B co-processor message and a POSE_RESPONSE-sized host message submitted at once
+/// (tags 1 and 2), run to the end: the deliveries and every frame on the bus.
+struct Crossing {
+  std::vector<Delivery> deliveries;
+  std::vector<CanTransmission> frames;
+};
+
+Crossing cross_at_once(const LinkConfig& config) {
+  VirtualLink link(config);
+  link.record_can_frames(true);
+  link.submit(End::kCoprocessor, 1500, 0.0, 1);
+  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
+  Crossing c;
+  c.deliveries = drain(link);
+  c.frames = link.take_can_frames();
+  return c;
+}
+
 TEST(VirtualLinkEvents, OppositeMessagesInterleaveFrameByFrameOnCan) {
   // A transmit window of 1: each end hands the bus one frame at a time, the next once it has
   // seen the previous one cross.
@@ -472,12 +490,7 @@ TEST(VirtualLinkEvents, WithTheWindowTheLowerIdQueuesItsConsecutiveFramesAhead) 
   }
   for (std::size_t k = 1; k <= down_cfs; ++k) expected.push_back({1, h_id, 4 * d});
 
-  VirtualLink link(config);
-  link.record_can_frames(true);
-  link.submit(End::kCoprocessor, 1500, 0.0, 1);
-  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
-  const std::vector<Delivery> all = drain(link);
-  const std::vector<CanTransmission> frames = link.take_can_frames();
+  const auto [all, frames] = cross_at_once(config);
   ASSERT_EQ(frames.size(), expected.size());
   for (std::size_t i = 0; i < frames.size(); ++i) {
     SCOPED_TRACE("frame " + std::to_string(i));
@@ -519,12 +532,7 @@ TEST(VirtualLinkEvents, TheLowerIdWinsTheArbitration) {
   // The same two messages with the host's id below the co-processor's: the host's FF goes first.
   LinkConfig config = parse_link_spec("can:500k");
   config.isotp.host_tx_id = 0x700;
-  VirtualLink link(config);
-  link.record_can_frames(true);
-  link.submit(End::kCoprocessor, 1500, 0.0, 1);
-  link.submit(End::kHost, kPoseResponseBytes, 0.0, 2);
-  const std::vector<Delivery> all = drain(link);
-  const std::vector<CanTransmission> frames = link.take_can_frames();
+  const auto [all, frames] = cross_at_once(config);
   ASSERT_GE(frames.size(), 2u);
   EXPECT_EQ(frames[0].frame.id, 0x700u);
   EXPECT_EQ(frames[0].node, 1u);  // the host's node
