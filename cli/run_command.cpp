@@ -253,8 +253,9 @@ void add_run_command(CLI::App& app) {
                   "Link between co-processor and host: ideal, can:1M, canfd:1M/5M, uart:921600, "
                   "spi:10M, ... (default: spi:10M; central without --link runs in-process)");
   cmd->add_option("--impair", opts->impair,
-                  "CAN links: impairments on the bus model, e.g. ber=1e-4,loss=0.001,"
-                  "delay=200us,jitter=50us,seed=7 (docs/links.md)")
+                  "Link impairments: per frame on CAN/CAN FD (the bus model) and UART, per "
+                  "transfer on SPI (loss and ber only), e.g. ber=1e-4,loss=0.001,delay=200us,"
+                  "jitter=50us,seed=7 (docs/links.md)")
       ->capture_default_str();
   cmd->add_option("--background", opts->background,
                   "CAN links: background traffic ID:PERIOD_MS:LEN[,...], e.g. 0x100:10:8")

@@ -38,10 +38,21 @@ struct HilLink {
 HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   const std::string& spec = o.link;
   const sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
+  try {  // refused here, before any process starts
+    const sim_link::ImpairmentConfig impairments = sim_link::parse_impairment_spec(o.impair);
+    if (link.kind == sim_link::LinkKind::kSpi) {
+      sim_link::require_no_spi_delay(impairments, "--impair");
+    }
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("--hil --link '{}': {}", spec, e.what()));
+  }
   HilLink h;
   h.emulator_args = {"--link",       spec,
                      "--ready-file", (dir / "link.ready").string(),
                      "--report",     (dir / "link_report.json").string()};
+  // The emulator's impairments, as the virtual-time run's model gets them (per CAN frame on the
+  // bus model, per UART frame, per SPI transfer and direction).
+  if (o.impair != "none") h.emulator_args.insert(h.emulator_args.end(), {"--impair", o.impair});
   if (link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd) {
     const std::string socket = (dir / "canbus.sock").string();
     const std::string suffix = link.kind == sim_link::LinkKind::kCanFd ? "@fd" : "";
@@ -49,21 +60,17 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
     h.emulator_args.insert(h.emulator_args.end(),
                            {"--socket", socket, "--capture", h.capture.string(), "--candump",
                             (dir / "capture.log").string()});
-    // The bus model's impairments and background traffic, as the virtual-time run gets them.
-    if (o.impair != "none") h.emulator_args.insert(h.emulator_args.end(), {"--impair", o.impair});
+    // The bus model's background traffic, as the virtual-time run gets it.
     if (o.background != "none") {
       h.emulator_args.insert(h.emulator_args.end(), {"--background", o.background});
     }
     h.coprocessor_link = h.host_link = "canbus:" + socket + suffix;
     return h;
   }
-  if (o.impair != "none" || o.background != "none") {
-    // qlio-link impairs UART and SPI too, but the virtual-time run this one is compared with has
-    // no UART or SPI impairment model (sim_link::validate refuses them there).
+  if (o.background != "none") {
     throw common::InputError(fmt::format(
-        "--hil --link '{}': --impair and --background are modelled on CAN links only (the "
-        "virtual-time link has no UART/SPI impairment model; qlio-link --impair impairs UART and "
-        "SPI on its own)",
+        "--hil --link '{}': --background is traffic of other ECUs on a CAN bus (can:RATE or "
+        "canfd:ARB/DATA only)",
         spec));
   }
   if (link.kind == sim_link::LinkKind::kUart) {
@@ -273,8 +280,14 @@ void run_hil(const RunOptions& options) {
     report["accuracy"] = accuracy_json(gt, est);
   }
   const nlohmann::json virt = virtual_time_run(o, data, fs::absolute(dir));
-  report["virtual_time"] = {{"accuracy", virt.value("accuracy", nlohmann::json::object())},
-                            {"latency_ms", virt.value("latency_ms", nlohmann::json::object())}};
+  report["virtual_time"] = {
+      {"accuracy", virt.value("accuracy", nlohmann::json::object())},
+      {"latency_ms", virt.value("latency_ms", nlohmann::json::object())},
+      {"scans_fused", virt.value("scans", 0)},
+      {"scans_abandoned", virt.value("scans_abandoned", 0)},
+      {"scans_timed_out", virt.value("scans_timed_out", 0)},
+      {"messages_lost",
+       virt.value("link_totals", nlohmann::json::object()).value("messages_lost", 0)}};
   if (report.contains("accuracy") && virt.contains("accuracy")) {
     report["ate_ratio_hil_to_virtual"] = report["accuracy"]["ate_trans_rmse_m"].get<double>() /
                                          virt["accuracy"]["ate_trans_rmse_m"].get<double>();

@@ -164,9 +164,9 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
       {"peak_rss_kib", peak_rss_kib()},
       {"out_dir", out.string()},
   };
+  j["impairments"] = sim_link::to_string(run.config().link.impairments);
   if (const sim_link::CanBusStats* bus = run.link().can_bus_stats()) {
     const double span_s = run.virtual_time_s();
-    j["impairments"] = sim_link::to_string(run.config().link.impairments);
     j["background"] = sim_link::to_string(run.config().link.can_background);
     j["can_bus"] = {{"frames", bus->frames},
                     {"background_frames", bus->background_frames},
@@ -210,6 +210,10 @@ void print_linked(const nlohmann::json& j) {
         bus["error_frames"].get<uint64_t>(), bus["frames_lost"].get<uint64_t>(),
         j["link_totals"]["messages_lost"].get<uint64_t>(), j["impairments"].get<std::string>(),
         j["background"].get<std::string>());
+  } else if (j["impairments"] != "none") {
+    std::cout << fmt::format("  link           {} messages lost (impairments {})\n",
+                             j["link_totals"]["messages_lost"].get<uint64_t>(),
+                             j["impairments"].get<std::string>());
   }
   std::cout << fmt::format(
       "  bits/meas.     {:.2f} (every bit of the message; the paper's accounting: {:.2f})\n",

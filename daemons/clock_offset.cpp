@@ -29,14 +29,14 @@ std::vector<uint8_t> encode_heartbeat(uint16_t seq, double t_s) {
       protocol::make_message(protocol::Heartbeat{common::Stamp::from_sec(t_s)}, seq, 0), {});
 }
 
-std::optional<double> heartbeat_time_s(std::span<const uint8_t> bytes) {
+std::optional<HeartbeatStamp> decode_heartbeat(std::span<const uint8_t> bytes) {
   const std::optional<protocol::Header> header = protocol::decode_header(bytes);
   if (!header || header->type != protocol::MessageType::kHeartbeat) return std::nullopt;
   const protocol::DecodeResult decoded = protocol::decode(bytes, {});
   if (!decoded.message) return std::nullopt;
   const auto* beat = std::get_if<protocol::Heartbeat>(&decoded.message->body);
   if (beat == nullptr) return std::nullopt;
-  return beat->t.sec();
+  return HeartbeatStamp{decoded.message->header.seq, beat->t.sec()};
 }
 
 nlohmann::json to_json(const ClockOffsetEstimate& e) {

@@ -45,10 +45,16 @@ class ClockOffsetEstimator {
   std::optional<ClockSample> best_;
 };
 
-/// The HEARTBEAT of a ping or a pong, stamped with a replay clock (seconds, rounded to ns).
+/// The HEARTBEAT of a ping or a pong, stamped with a replay clock (seconds, rounded to ns). A
+/// pong carries its ping's seq, so a pong that comes after its ping was given up is told apart.
 std::vector<uint8_t> encode_heartbeat(uint16_t seq, double t_s);
-/// The stamp of a HEARTBEAT in seconds; unset for any other (or undecodable) message.
-std::optional<double> heartbeat_time_s(std::span<const uint8_t> bytes);
+
+struct HeartbeatStamp {
+  uint16_t seq = 0;
+  double t_s = 0.0;
+};
+/// The seq and stamp of a HEARTBEAT; unset for any other (or undecodable) message.
+std::optional<HeartbeatStamp> decode_heartbeat(std::span<const uint8_t> bytes);
 
 nlohmann::json to_json(const ClockOffsetEstimate& estimate);
 

@@ -45,6 +45,7 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
           {"max_replay_late_ms", r.max_replay_late_ms},
           {"replay_start_steady_ns", r.replay_start_steady_ns},
           {"clock_offset", r.clock_offset ? to_json(*r.clock_offset) : nlohmann::json()},
+          {"pings_lost", r.pings_lost},
           {"scans", scans}};
 }
 
@@ -84,8 +85,8 @@ void CoprocessorDaemon::stop() {
 void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
   ++messages_received_;
   const auto now = SteadyClock::now();
-  if (const std::optional<double> t_remote_s = heartbeat_time_s(bytes)) {
-    on_pong(*t_remote_s, now);
+  if (const std::optional<HeartbeatStamp> pong = decode_heartbeat(bytes)) {
+    on_pong(*pong, now);
     return;
   }
   const std::optional<protocol::Header> h = header_of(bytes);
@@ -168,12 +169,23 @@ void CoprocessorDaemon::retry_handshake() {
 void CoprocessorDaemon::send_ping() {
   if (finished_ || replay_.done()) return;
   ping_sent_s_ = replay_.replay_time_s(SteadyClock::now());
-  link_.send(encode_heartbeat(ping_seq_++, *ping_sent_s_));
+  ping_out_seq_ = ping_seq_++;
+  link_.send(encode_heartbeat(ping_out_seq_, *ping_sent_s_));
+  // A lossy link can lose the ping or its pong: given up after ping_timeout_s, the next goes.
+  ping_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
+      std::chrono::duration<double>(config_.ping_timeout_s)));
+  ping_timer_.async_wait([this](const boost::system::error_code& ec) {
+    if (ec || finished_ || !ping_sent_s_) return;
+    ++pings_lost_;
+    ping_sent_s_.reset();
+    send_ping();
+    check_done();
+  });
 }
 
-void CoprocessorDaemon::on_pong(double t_remote_s, SteadyClock::time_point now) {
-  if (ping_sent_s_) {
-    clock_.add({*ping_sent_s_, t_remote_s, replay_.replay_time_s(now)});
+void CoprocessorDaemon::on_pong(const HeartbeatStamp& pong, SteadyClock::time_point now) {
+  if (ping_sent_s_ && pong.seq == ping_out_seq_) {  // else the pong of a ping given up
+    clock_.add({*ping_sent_s_, pong.t_s, replay_.replay_time_s(now)});
     ping_sent_s_.reset();
     const std::optional<ClockOffsetEstimate> e = clock_.estimate();
     const double wait_s = e && e->samples < kPingBurst ? 0.0 : config_.ping_period_s;
@@ -231,6 +243,7 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.send_errors = link_.send_errors();
   r.sends_lost = link_.sends_lost();
   r.timed_out = timed_out_;
+  r.pings_lost = pings_lost_;
   r.max_replay_late_ms = 1e3 * replay_.max_late_s();
   if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());
   r.clock_offset = clock_.estimate();

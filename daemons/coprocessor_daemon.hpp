@@ -38,6 +38,8 @@ struct CoprocessorDaemonConfig {
   /// Clock-offset pings (HEARTBEAT ping-pong) while the data runs: the first kPingBurst back to
   /// back once the link is up, then one every ping_period_s [s]; 0: none.
   double ping_period_s = 0.5;
+  /// A ping whose pong has not come after this long is counted lost and the next is sent [s].
+  double ping_timeout_s = 1.0;
   /// The HANDSHAKE is sent again this often until the host acknowledged it (a host that came up
   /// after the first one, or a lost frame) [s]; 0: once.
   double handshake_retry_s = 0.5;
@@ -76,6 +78,7 @@ struct CoprocessorDaemonReport {
   int64_t replay_start_steady_ns = 0;
   /// Host replay clock minus ours, from the pings (unset: no ping was answered).
   std::optional<ClockOffsetEstimate> clock_offset;
+  uint64_t pings_lost = 0;  ///< pings without a pong within ping_timeout_s (a lossy link)
   std::vector<CoprocessorDaemonScan> scans;
 };
 
@@ -107,7 +110,7 @@ class CoprocessorDaemon {
   void collect_reports();
   void retry_handshake();
   void send_ping();
-  void on_pong(double t_remote_s, SteadyClock::time_point now);
+  void on_pong(const HeartbeatStamp& pong, SteadyClock::time_point now);
   void check_done();
   void finish(bool timed_out);
 
@@ -133,6 +136,8 @@ class CoprocessorDaemon {
   ClockOffsetEstimator clock_;
   std::optional<double> ping_sent_s_;  ///< our replay clock when the outstanding ping left
   uint16_t ping_seq_ = 0;
+  uint16_t ping_out_seq_ = 0;  ///< the outstanding ping's seq (its pong echoes it)
+  uint64_t pings_lost_ = 0;    ///< given up after ping_timeout_s
   bool pinging_ = false;
   std::size_t scans_replayed_ = 0, scans_fused_ = 0;
   bool finished_ = false, timed_out_ = false;

@@ -51,9 +51,9 @@ void HostDaemon::stop() {
 
 void HostDaemon::on_message(const link::Bytes& bytes) {
   // A clock-offset ping: answered at once with our replay clock (daemons/clock_offset.hpp).
-  if (heartbeat_time_s(bytes)) {
+  if (const std::optional<HeartbeatStamp> ping = decode_heartbeat(bytes)) {
     if (replay_started_) {
-      link_.send(encode_heartbeat(pong_seq_++, replay_.replay_time_s(SteadyClock::now())));
+      link_.send(encode_heartbeat(ping->seq, replay_.replay_time_s(SteadyClock::now())));
       ++pings_answered_;
     }
     return;

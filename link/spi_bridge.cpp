@@ -37,11 +37,7 @@ const SpiBridgeConfig& checked(const SpiBridgeConfig& config) {
     throw std::invalid_argument("spi bridge: the master's and the slave's socket are both '" +
                                 config.master_socket_path + "'");
   }
-  if (config.impairments.delay.delay_s != 0.0 || config.impairments.delay.jitter_s != 0.0) {
-    throw std::invalid_argument(
-        "spi bridge: delay/jitter impairments are not modelled on SPI (the master clocks every "
-        "transfer; a synchronous bus has no per-transfer delay): use loss=P or ber=B");
-  }
+  sim_link::require_no_spi_delay(config.impairments, "spi bridge");
   if (!(config.connect_timeout_s >= 0.0) || !(config.connect_retry_s > 0.0)) {
     throw std::invalid_argument("spi bridge: connect_timeout_s must be >= 0, connect_retry_s > 0");
   }
@@ -237,15 +233,15 @@ std::vector<uint8_t> SpiBridge::impair(sim_link::Impairments& impairments,
   stats.bytes += sent.size();
   stats.segments += carries;
   std::vector<uint8_t> received = sent;
-  lost = impairments.sample_loss();
-  flipped = 0;
+  const sim_link::FrameFate fate = impairments.pass_frame(received, false);
+  lost = fate.lost;
+  flipped = fate.bits_flipped;
   if (lost) {
     std::fill(received.begin(), received.end(), uint8_t{0});  // an idle transfer
     ++stats.transfers_lost;
     stats.segments_lost += carries;
     return received;
   }
-  flipped = impairments.corrupt(received);
   stats.bits_flipped += flipped;
   if (flipped > 0) {
     ++stats.transfers_corrupted;

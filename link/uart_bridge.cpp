@@ -108,22 +108,18 @@ void UartBridge::on_frame(Direction& d, std::vector<uint8_t> frame) {
   UartBridgeFrame record;
   record.from_end = d.from;
   record.t_end_s = d.wire_free_s;
-  record.lost = d.impairments.sample_loss();
-  if (record.lost) {
-    d.stats.frames_lost += 1;
-  } else {
-    const std::size_t flipped = d.impairments.corrupt(frame);
-    record.corrupted = flipped > 0;
-    d.stats.bits_flipped += flipped;
-    d.stats.frames_corrupted += record.corrupted;
-  }
+  const sim_link::FrameFate fate = d.impairments.pass_frame(frame, true);
+  record.lost = fate.lost;
+  record.corrupted = fate.bits_flipped > 0;
+  d.stats.frames_lost += fate.lost;
+  d.stats.bits_flipped += fate.bits_flipped;
+  d.stats.frames_corrupted += record.corrupted;
   if (hook_) {
     record.wire = frame;
     hook_(record);
   }
   if (record.lost) return;
-  const double deliver_s =
-      std::max(d.last_deliver_s, d.wire_free_s + d.impairments.sample_delay_s());
+  const double deliver_s = std::max(d.last_deliver_s, d.wire_free_s + fate.delay_s);
   d.last_deliver_s = deliver_s;
   d.outgoing.push_back({deliver_s, std::move(frame)});
   if (!d.writing) schedule_write(d);

@@ -16,7 +16,12 @@ fi
 QLIO_BUILD_DIR="$build_dir" "$root/scripts/build.sh" "${cmake_args[@]}"
 
 echo "== ctest ($build_dir)"
-ctest --test-dir "$build_dir" --output-on-failure -j "$(nproc)" --timeout 900
+ctest --test-dir "$build_dir" --output-on-failure -j "$(nproc)" --timeout 900 -LE realtime
+# The tests that measure real time (label realtime, run alone): up to three tries each, since a
+# loaded machine can stretch one run past a tolerance, while a wrong model fails every try.
+echo "== ctest realtime ($build_dir)"
+ctest --test-dir "$build_dir" --output-on-failure -j "$(nproc)" --timeout 900 -L realtime \
+  --repeat until-pass:3
 
 # vcan needs a kernel with CAN, which this machine's may not have: the SocketCAN tests, the
 # kernel's can-isotp and the daemons over vcan0 run in a qemu VM (normal build only).

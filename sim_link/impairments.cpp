@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 namespace qlio::sim_link {
@@ -158,6 +159,14 @@ std::string to_string(const ImpairmentConfig& c) {
   return out;
 }
 
+void require_no_spi_delay(const ImpairmentConfig& config, std::string_view who) {
+  if (config.delay.delay_s == 0.0 && config.delay.jitter_s == 0.0) return;
+  throw std::invalid_argument(
+      std::string(who) +
+      ": delay/jitter impairments are not modelled on SPI (the master clocks every transfer; a "
+      "synchronous bus has no per-transfer delay): use loss=P or ber=B");
+}
+
 double expected_loss_rate(const LossConfig& loss) {
   switch (loss.model) {
     case LossModel::kNone:
@@ -219,18 +228,46 @@ bool Impairments::sample_loss() {
   return false;
 }
 
-std::size_t Impairments::corrupt(std::span<uint8_t> bytes) {
+template <typename OnBit>
+std::size_t Impairments::draw_bit_errors(std::size_t n_bits, OnBit on_bit) {
   const double ber = config_.bit_error_rate;
-  if (ber <= 0.0 || bytes.empty()) return 0;
+  if (ber <= 0.0 || n_bits == 0) return 0;
   // The gaps between flipped bits are geometric: draw them instead of one draw per bit.
   std::geometric_distribution<std::size_t> gap(ber);
-  const std::size_t n_bits = bytes.size() * 8;
   std::size_t flipped = 0;
   for (std::size_t bit = gap(rng_); bit < n_bits; bit += 1 + gap(rng_)) {
-    bytes[bit / 8] ^= static_cast<uint8_t>(0x80u >> (bit % 8));
+    on_bit(bit);
     ++flipped;
   }
   return flipped;
+}
+
+std::size_t Impairments::corrupt(std::span<uint8_t> bytes) {
+  return draw_bit_errors(bytes.size() * 8, [&](std::size_t bit) {
+    bytes[bit / 8] ^= static_cast<uint8_t>(0x80u >> (bit % 8));
+  });
+}
+
+std::size_t Impairments::count_bit_errors(std::size_t n_bits) {
+  return draw_bit_errors(n_bits, [](std::size_t) {});
+}
+
+template <typename Corrupt>
+FrameFate Impairments::pass(bool with_delay, Corrupt corrupt_frame) {
+  FrameFate fate;
+  fate.lost = sample_loss();
+  if (fate.lost) return fate;
+  fate.bits_flipped = corrupt_frame();
+  if (with_delay) fate.delay_s = sample_delay_s();
+  return fate;
+}
+
+FrameFate Impairments::pass_frame(std::span<uint8_t> bytes, bool with_delay) {
+  return pass(with_delay, [&] { return corrupt(bytes); });
+}
+
+FrameFate Impairments::pass_frame(std::size_t n_bytes, bool with_delay) {
+  return pass(with_delay, [&] { return count_bit_errors(8 * n_bytes); });
 }
 
 bool Impairments::sample_frame_error(std::size_t n_bits) {

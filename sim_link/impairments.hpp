@@ -53,12 +53,23 @@ struct ImpairmentConfig {
 ImpairmentConfig parse_impairment_spec(std::string_view spec);
 std::string to_string(const ImpairmentConfig& config);
 
+/// SPI takes loss and bit errors only: throws std::invalid_argument, starting with `who`, when
+/// `config` has delay or jitter (the master clocks every transfer; no per-transfer delay).
+void require_no_spi_delay(const ImpairmentConfig& config, std::string_view who);
+
 /// Stationary loss rate of the loss model: p (Bernoulli), or
 /// (r loss_good + p loss_bad) / (p + r) (Gilbert-Elliott).
 double expected_loss_rate(const LossConfig& loss);
 
 /// Probability that a frame of n_bits has at least one bit error: 1 - (1 - ber)^n_bits.
 double frame_error_probability(double bit_error_rate, std::size_t n_bits);
+
+/// What the link did to one frame (UART) or one line of a transfer (SPI).
+struct FrameFate {
+  bool lost = false;             ///< the loss model dropped it
+  std::size_t bits_flipped = 0;  ///< not lost: bit errors in it (the receiver's CRC drops it)
+  double delay_s = 0.0;          ///< not lost, with_delay: its extra delay [s]
+};
 
 /// Draws the impairments of successive frames.
 class Impairments {
@@ -71,6 +82,14 @@ class Impairments {
   bool sample_loss();
   /// Flips each bit of `bytes` with the bit error rate; returns the number of bits flipped.
   std::size_t corrupt(std::span<uint8_t> bytes);
+  /// The same draws as corrupt for n_bits whose values do not matter: the number of bit errors.
+  std::size_t count_bit_errors(std::size_t n_bits);
+  /// One frame through the link, the draws of link::UartBridge (with_delay) and link::SpiBridge
+  /// (per transfer and line): the loss model, then, not lost, bit errors flipped in `bytes` and
+  /// (with_delay) the delay. VirtualLink makes the same draws for a frame of n_bytes (the
+  /// overload), so one seed and one frame sequence give the same fates in both clocks.
+  FrameFate pass_frame(std::span<uint8_t> bytes, bool with_delay);
+  FrameFate pass_frame(std::size_t n_bytes, bool with_delay);
   /// Whether a frame of n_bits is hit by at least one bit error (when only its length matters,
   /// e.g. a CAN frame that is then destroyed by an error frame).
   bool sample_frame_error(std::size_t n_bits);
@@ -82,6 +101,12 @@ class Impairments {
   const ImpairmentConfig& config() const { return config_; }
 
  private:
+  /// Walks the bit errors among n_bits (geometric gaps), calling on_bit(bit) for each.
+  template <typename OnBit>
+  std::size_t draw_bit_errors(std::size_t n_bits, OnBit on_bit);
+  template <typename Corrupt>
+  FrameFate pass(bool with_delay, Corrupt corrupt_frame);
+
   ImpairmentConfig config_;
   std::mt19937_64 rng_;
   bool bad_state_ = false;

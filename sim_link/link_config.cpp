@@ -101,12 +101,17 @@ std::size_t effective_tx_dl(const LinkConfig& config) {
 void validate(const LinkConfig& config) {
   require_non_negative_finite(config.latency_s, "latency_s");
   require_non_negative_finite(config.frame_gap_s, "frame_gap_s");
-  if (config.kind != LinkKind::kCan && config.kind != LinkKind::kCanFd &&
-      (Impairments(config.impairments).active() || !config.can_background.empty())) {
-    throw std::invalid_argument("link config: impairments and background traffic are modelled on " +
-                                std::string("CAN and CAN FD links only, not ") +
+  const bool can = config.kind == LinkKind::kCan || config.kind == LinkKind::kCanFd;
+  if (!can && !config.can_background.empty()) {
+    throw std::invalid_argument("link config: background traffic is modelled on CAN and CAN FD " +
+                                std::string("links only, not ") +
                                 std::string(to_string(config.kind)));
   }
+  if (config.kind == LinkKind::kIdeal && Impairments(config.impairments).active()) {
+    throw std::invalid_argument(
+        "link config: an ideal link has no impairments (use can, canfd, uart or spi)");
+  }
+  if (config.kind == LinkKind::kSpi) require_no_spi_delay(config.impairments, "link config");
   switch (config.kind) {
     case LinkKind::kIdeal:
       return;

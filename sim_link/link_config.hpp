@@ -110,7 +110,8 @@ struct LinkConfig {
   SpiConfig spi{};
   /// Fixed latency added to every delivery (driver, interrupt, copy), in seconds.
   double latency_s = 0.0;
-  /// CAN / CAN FD only (sim_link::CanBusModel): bit errors, loss, delay/jitter per frame.
+  /// Bit errors, loss, delay/jitter: per frame on CAN / CAN FD (sim_link::CanBusModel) and UART,
+  /// per transfer on SPI (no delay/jitter there); none on an ideal link.
   ImpairmentConfig impairments{};
   /// CAN / CAN FD only: background traffic on the bus.
   std::vector<CanBackgroundStream> can_background{};

@@ -36,6 +36,36 @@ VirtualLink::VirtualLink(const LinkConfig& config) : config_(config) {
   if (config_.kind == LinkKind::kCan || config_.kind == LinkKind::kCanFd) {
     bus_.emplace(can_bus_config(config_));
   }
+  make_impairments();
+}
+
+void VirtualLink::make_impairments() {
+  impairments_ = {};
+  if (is_can() || !Impairments(config_.impairments).active()) return;
+  for (std::size_t end = 0; end < kEnds; ++end) {
+    // As the bridges seed their directions: UART end 0 (co-processor) -> 1 with the seed;
+    // SPI MOSI (the host's, master) with the seed, MISO (the co-processor's) with seed + 1.
+    const bool seed_plus_one =
+        config_.kind == LinkKind::kSpi ? end == index(End::kCoprocessor) : end == index(End::kHost);
+    ImpairmentConfig seeded = config_.impairments;
+    seeded.seed += seed_plus_one ? 1 : 0;
+    impairments_[end].emplace(seeded);
+  }
+}
+
+double VirtualLink::uart_impair(std::size_t end, std::size_t frame_bytes, Delivery& delivery) {
+  if (!impairments_[end]) return 0.0;
+  // link::UartBridge::on_frame's draws: loss, else bit errors over the frame's bytes and a delay.
+  const FrameFate fate = impairments_[end]->pass_frame(frame_bytes, true);
+  delivery.lost = fate.lost || fate.bits_flipped > 0;
+  return fate.delay_s;
+}
+
+bool VirtualLink::spi_transfer_hit(std::size_t end, bool carries) {
+  if (!impairments_[end]) return false;
+  // link::SpiBridge::impair's draws, for every transfer of the line (idle ones too).
+  const FrameFate fate = impairments_[end]->pass_frame(config_.spi.transfer_bytes, false);
+  return carries && (fate.lost || fate.bits_flipped > 0);
 }
 
 bool VirtualLink::is_can() const { return bus_.has_value(); }
@@ -194,7 +224,11 @@ void VirtualLink::start_message(std::size_t end, double t_s) {
   // Ideal and UART: the whole message at once (SPI messages start in spi_transfer).
   const MessageTiming timing = message_timing(config_, message.bytes);
   delivery.t_start_s = t_s;
-  delivery.t_delivered_s = delivery.t_start_s + timing.delivery_s + config_.latency_s;
+  const double delay_s = uart_impair(end, timing.data_bytes, delivery);
+  delivery.t_delivered_s =
+      std::max(uart_last_delivered_s_[end],
+               delivery.t_start_s + timing.delivery_s + delay_s + config_.latency_s);
+  uart_last_delivered_s_[end] = delivery.t_delivered_s;
   delivery.frames = timing.frames;
   delivery.fc_frames = timing.fc_frames;
   delivery.wire_bits = timing.wire_bits;
@@ -438,8 +472,10 @@ void VirtualLink::spi_transfer(double t_s) {
       m.delivery.t_start_s = t_s;
       spi_[end] = m;
     }
+    const bool hit = spi_transfer_hit(end, spi_[end].has_value());
     if (!spi_[end]) continue;  // this direction clocks an idle transfer
     SpiMessage& m = *spi_[end];
+    m.delivery.lost = m.delivery.lost || hit;
     m.delivery.frames += 1;
     m.delivery.data_bytes += config_.spi.transfer_bytes;
     m.delivery.wire_bits += 8 * static_cast<std::uint64_t>(config_.spi.transfer_bytes);
@@ -500,6 +536,8 @@ void VirtualLink::reset() {
   sender_free_at_s_ = {};
   nodes_ = {};
   can_frames_.clear();
+  make_impairments();
+  uart_last_delivered_s_ = {};
   spi_ = {};
   spi_burst_origin_s_ = 0.0;
   spi_burst_transfers_ = 0;

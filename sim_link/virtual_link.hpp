@@ -4,7 +4,9 @@
 // (sans-IO: the caller supplies the times, nothing here reads a clock). CAN and CAN FD run on the
 // CanBusModel the real-time bus server runs too (one model, two clocks): both ends' ISO-TP
 // frames arbitrate frame by frame with each other and the background traffic, impairments
-// included; SPI shares each full-duplex transfer between the two directions.
+// included; SPI shares each full-duplex transfer between the two directions. UART and SPI take
+// the impairments qlio-link applies to them (link::UartBridge, link::SpiBridge): per UART frame
+// loss, bit errors and delay/jitter, per SPI transfer and direction loss and bit errors.
 
 #include <array>
 #include <cstddef>
@@ -17,6 +19,7 @@
 
 #include "sim_link/can_bus_model.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "sim_link/impairments.hpp"
 #include "sim_link/link_config.hpp"
 
 namespace qlio::sim_link {
@@ -38,8 +41,11 @@ struct Delivery {
   std::uint64_t wire_bits = 0;   ///< every bit on the wire, FC frames included
   std::uint64_t data_bytes = 0;  ///< link-level data bytes (PCI, padding, COBS, CRC, headers)
   std::size_t message_bytes = 0;
-  /// CAN: a frame of it (or its FC) was lost at the receiver: the ISO-TP receiver drops the
-  /// message (sequence gap, or no FF / FC: N_Cr / N_Bs timeout); it is not delivered.
+  /// The receiver drops the message; it is not delivered. CAN: a frame of it (or its FC) was
+  /// lost at the receiver (ISO-TP sequence gap, or no FF / FC: N_Cr / N_Bs timeout). UART: its
+  /// frame was lost or hit by a bit error (the CRC-32C drops it). SPI: a transfer carrying one of
+  /// its segments was lost (the receiver sees a sequence gap) or hit by a bit error (the segment
+  /// CRC drops it).
   bool lost = false;
   std::uint64_t error_frames = 0;  ///< CAN: error frames that hit its frames (FC included)
   std::uint64_t error_bits = 0;    ///< their bits (aborted frames + error frames)
@@ -54,7 +60,7 @@ struct LinkStats {
   std::uint64_t wire_bits = 0;
   std::uint64_t data_bytes = 0;
   double busy_s = 0.0;  ///< time the medium carried these messages' frames (gaps excluded)
-  std::uint64_t messages_lost = 0;  ///< CAN: not delivered (Delivery::lost)
+  std::uint64_t messages_lost = 0;  ///< not delivered (Delivery::lost)
   std::uint64_t error_frames = 0;   ///< CAN: error frames (each followed by a retransmission)
 };
 
@@ -89,8 +95,16 @@ struct LinkStats {
 ///   either end has a message ready; each transfer carries one segment (spi_transfer_count) of
 ///   each end's current message, so the two directions share the transfers; a message is
 ///   delivered at the end of the transfer carrying its last segment. A lone message takes
-///   exactly message_timing.
-/// - UART: one medium per direction (full duplex), message_timing per message.
+///   exactly message_timing. With impairments every clocked transfer passes each line
+///   (Impairments::pass_frame over transfer_bytes: loss, else bit errors; seed + 1 for the
+///   co-processor's MISO, seed for the host's MOSI, as link::SpiBridge), idle ones too; a lost
+///   or hit transfer carrying a segment loses its message (Delivery::lost), which still takes
+///   its transfers. No delay/jitter.
+/// - UART: one medium per direction (full duplex), message_timing per message: one frame. With
+///   impairments each frame passes Impairments::pass_frame over its data_bytes (loss, else bit
+///   errors and the extra delay; seed + 0 for the co-processor's direction, + 1 for the host's,
+///   as link::UartBridge); a lost or hit frame loses the message. The delay holds no medium, and
+///   deliveries keep their order per direction.
 /// - ideal: no medium, zero transfer time.
 /// t_delivered_s = the end of the message's last frame + latency_s (the latency does not hold
 /// the medium).
@@ -220,6 +234,14 @@ class VirtualLink {
   void can_finish(std::size_t flow);
   void can_step(double t_s);
 
+  // UART and SPI impairments
+  void make_impairments();
+  /// UART: draws the frame's loss / bit error (sets delivery.lost) and returns its extra delay.
+  double uart_impair(std::size_t end, std::size_t frame_bytes, Delivery& delivery);
+  /// SPI: draws one transfer of `end`'s direction; true when its segment (if it carries one) is
+  /// lost or corrupted.
+  bool spi_transfer_hit(std::size_t end, bool carries);
+
   // SPI
   std::optional<double> spi_transfer_s() const;
   void spi_transfer(double t_s);
@@ -239,6 +261,10 @@ class VirtualLink {
   std::array<CanNode, 2> nodes_;                 ///< per end's bus node
   bool record_can_frames_ = false;
   std::vector<CanTransmission> can_frames_;
+
+  /// UART, SPI with active impairments: per sending end's direction.
+  std::array<std::optional<Impairments>, 2> impairments_;
+  std::array<double, 2> uart_last_delivered_s_{};  ///< per direction: order kept under jitter
 
   std::array<std::optional<SpiMessage>, 2> spi_;  ///< per sending end
   double spi_burst_origin_s_ = 0.0;               ///< start of the first transfer of a burst

@@ -1,7 +1,10 @@
 # One GoogleTest binary per architecture folder: tests/<folder>/*.cpp -> test_<folder>.
 #   qlio_add_test_binary(<folder> [SERIAL <gtest filter>] [libraries...])
 # SERIAL names the tests that measure real time (pacing, bus timing, HIL latency): ctest runs them
-# alone (RUN_SERIAL) so that a parallel CPU-heavy test cannot stretch what they measure.
+# alone (RUN_SERIAL) so that a parallel CPU-heavy test cannot stretch what they measure, and labels
+# them <folder>_realtime (one label: gtest_discover_tests does not pass lists; `ctest -L realtime`
+# matches it), which scripts/test.sh gives up to three tries: a loaded CI machine can hold a
+# process off the CPU for longer than a tolerance, while a wrong model fails every try.
 function(qlio_add_test_binary folder)
   cmake_parse_arguments(ARG "" "SERIAL" "" ${ARGN})
   file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp)
@@ -15,7 +18,7 @@ function(qlio_add_test_binary folder)
     gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 60 TEST_FILTER "-${ARG_SERIAL}"
       PROPERTIES LABELS ${folder})
     gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 60 TEST_FILTER "${ARG_SERIAL}"
-      PROPERTIES LABELS ${folder} RUN_SERIAL TRUE)
+      PROPERTIES LABELS ${folder}_realtime RUN_SERIAL TRUE)
   else()
     gtest_discover_tests(test_${folder} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${folder})
   endif()

@@ -7,6 +7,7 @@
 #include <cctype>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <iterator>
 #include <nlohmann/json.hpp>
 
@@ -21,6 +22,18 @@ namespace {
 nlohmann::json read_json(const std::filesystem::path& path) {
   std::ifstream in(path);
   return nlohmann::json::parse(in);
+}
+
+/// The end of each process's log in a HIL run directory (for a failing run's message).
+std::string hil_logs(const std::filesystem::path& out) {
+  std::string text;
+  for (const char* name : {"link.log", "coprocessor.log", "host.log"}) {
+    std::ifstream in(out / name);
+    const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    text += fmt::format("--- {} (last 3000 characters)\n{}\n", name,
+                        log.substr(log.size() > 3000 ? log.size() - 3000 : 0));
+  }
+  return text;
 }
 
 /// A 5 s Livox bag simulated once for the suite.
@@ -48,7 +61,7 @@ TEST_P(RunHil, MatchesTheVirtualTimeRunAndCapturesTheLink) {
       {"run", "--hil", "--link", link, "--source", "bag:" + (data_->path() / "day02.bag").string(),
        "--gt", (data_->path() / "groundtruth.tum").string(), "--profile", "mcd-livox", "--duration",
        "5", "--out", out.string(), "--report", (dir.path() / "report").string()});
-  ASSERT_EQ(run.code, 0) << run.err << run.out;
+  ASSERT_EQ(run.code, 0) << run.err << run.out << hil_logs(out);
   EXPECT_NE(run.out.find("scans fused"), std::string::npos) << run.out;
   const nlohmann::json report = read_json(out / "report.json");
   EXPECT_EQ(report["link"], link);
@@ -115,11 +128,84 @@ INSTANTIATE_TEST_SUITE_P(Links, RunHil,
                            return name;
                          });
 
+/// What the emulator's report says it lost or corrupted (CAN frames lost at the receivers, UART
+/// frames lost or corrupted per direction, SPI transfers lost or corrupted per line).
+std::size_t emulator_losses(const nlohmann::json& e) {
+  std::size_t n = e.value("frames_lost", std::size_t{0});
+  for (const char* line : {"coprocessor_to_host", "host_to_coprocessor"}) {
+    if (!e.contains(line)) continue;
+    n += e[line].value("frames_lost", std::size_t{0}) +
+         e[line].value("frames_corrupted", std::size_t{0});
+  }
+  for (const char* line : {"mosi", "miso"}) {
+    if (!e.contains(line)) continue;
+    n += e[line].value("segments_lost", std::size_t{0}) +
+         e[line].value("segments_corrupted", std::size_t{0});
+  }
+  return n;
+}
+
+/// A lossy link through qlio-link's --impair: both daemons go on to the end of the data (every
+/// lost message costs its scan, not the run), and the virtual-time run of the same impairments
+/// loses messages too.
+TEST_P(RunHil, ALossyLinkCostsScansNotTheRun) {
+  TempDir dir;
+  const auto out = dir.path() / "hil";
+  const std::string link = GetParam();
+  // A few lost or hit messages in 5 s (CAN: frames lost at the receivers; SPI: transfers).
+  const std::string impair = link.starts_with("canfd")  ? "loss=0.008,seed=3"
+                             : link.starts_with("can")  ? "loss=0.0015,seed=3"
+                             : link.starts_with("uart") ? "loss=0.03,ber=1e-6,seed=3"
+                                                        : "loss=0.006,ber=1e-6,seed=3";
+  const CliRun run = run_qlio(
+      {"run", "--hil", "--link", link, "--source", "bag:" + (data_->path() / "day02.bag").string(),
+       "--gt", (data_->path() / "groundtruth.tum").string(), "--profile", "mcd-livox", "--duration",
+       "5", "--impair", impair, "--out", out.string()});
+  ASSERT_EQ(run.code, 0) << run.err << run.out << hil_logs(out);
+  const nlohmann::json report = read_json(out / "report.json");
+  const std::size_t lost = emulator_losses(report["link_emulator"]);
+  EXPECT_GT(lost, 0u) << report["link_emulator"].dump(2);
+  const int replayed = report["scans_replayed"].get<int>();
+  const int fused = report["scans_fused"].get<int>();
+  const int abandoned = report["scans_abandoned"].get<int>();
+  EXPECT_GE(replayed, 45);
+  EXPECT_LE(fused + abandoned, replayed);
+  EXPECT_GE(fused, replayed * 6 / 10) << report.dump(2);
+  EXPECT_GT(report["virtual_time"]["messages_lost"].get<int>(), 0) << report.dump(2);
+  EXPECT_GE(report["virtual_time"]["scans_fused"].get<int>(), replayed * 6 / 10);
+  std::cout << "[ measured ] --hil --link " << link << " --impair " << impair << ": " << fused
+            << " of " << replayed << " scans fused, " << abandoned << " abandoned, "
+            << report["scans_timed_out"] << " timed out; the emulator lost or corrupted " << lost
+            << "; virtual time: " << report["virtual_time"]["scans_fused"] << " fused, "
+            << report["virtual_time"]["messages_lost"] << " messages lost\n";
+}
+
 TEST(RunHilErrors, AnUnsupportedLinkIsNamed) {
   TempDir dir;
   const CliRun run = run_qlio({"run", "--hil", "--link", "ideal", "--out", dir.path().string()});
   EXPECT_NE(run.code, 0);
   EXPECT_NE(run.err.find("HIL runs over"), std::string::npos) << run.err;
+}
+
+TEST(RunHilErrors, WhatTheLinkCannotHaveIsRefusedBeforeAnyProcessStarts) {
+  TempDir dir;
+  const struct {
+    const char* link;
+    const char* option;
+    const char* value;
+    const char* says;
+  } cases[] = {
+      {"spi:10M", "--impair", "loss=0.01,jitter=1ms", "delay/jitter impairments are not modelled"},
+      {"uart:921600", "--background", "0x100:10:8", "--background is traffic of other ECUs"},
+      {"can:1M", "--impair", "loss=2", "loss"},
+  };
+  for (const auto& c : cases) {
+    const CliRun run = run_qlio({"run", "--hil", "--link", c.link, c.option, c.value, "--out",
+                                 (dir.path() / c.link).string()});
+    EXPECT_NE(run.code, 0) << c.link;
+    EXPECT_NE(run.err.find(c.says), std::string::npos) << c.link << ": " << run.err;
+    EXPECT_FALSE(std::filesystem::exists(dir.path() / c.link / "link_report.json")) << c.link;
+  }
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <chrono>
 #include <cmath>
@@ -16,6 +17,7 @@
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <thread>
 #include <utility>
@@ -226,6 +228,56 @@ TEST(Daemons, LoopbackRunMatchesTheVirtualTimeRun) {
   expect_like_oracle(r, "loopback");
 }
 
+/// The host's end of a link that silently loses the host's pongs from seq first_lost on (the
+/// send completes, nothing arrives), as a lossy link would; everything else goes through.
+class LosingPongs : public link::Transport {
+ public:
+  LosingPongs(boost::asio::io_context& io, link::Transport& inner, uint16_t first_lost)
+      : io_(io), inner_(inner), first_lost_(first_lost) {}
+  void async_send(link::Bytes message, SendHandler handler) override {
+    const std::optional<HeartbeatStamp> pong = decode_heartbeat(message);
+    if (pong && pong->seq >= first_lost_) {
+      ++lost_;
+      boost::asio::post(io_, [handler = std::move(handler)] { handler({}); });
+      return;
+    }
+    inner_.async_send(std::move(message), std::move(handler));
+  }
+  void async_receive(ReceiveHandler handler) override { inner_.async_receive(std::move(handler)); }
+  void close() override { inner_.close(); }
+  link::TransportStats stats() const override { return inner_.stats(); }
+  std::string describe() const override { return "losing pongs over " + inner_.describe(); }
+  uint64_t lost() const { return lost_; }
+
+ private:
+  boost::asio::io_context& io_;
+  link::Transport& inner_;
+  uint16_t first_lost_;
+  uint64_t lost_ = 0;
+};
+
+TEST(Daemons, ALostPongCostsItsPingNotTheRun) {
+  // Every pong from the 10th on is lost, the last ping's included: the co-processor gives each
+  // up after ping_timeout_s, sends the next, and ends the run normally; the offset comes from
+  // the 10 answered pings.
+  boost::asio::io_context io;
+  auto [cop_end, host_end] = link::make_loopback_pair(io);
+  LosingPongs host_link(io, *host_end, 10);
+  const DaemonResult r = run_daemons(io, *cop_end, host_link);
+  const CoprocessorDaemonReport& cop = r.coprocessor;
+  EXPECT_FALSE(cop.timed_out);
+  EXPECT_FALSE(r.host.timed_out);
+  ASSERT_GT(host_link.lost(), 0u);
+  EXPECT_EQ(cop.pings_lost, host_link.lost());
+  EXPECT_EQ(r.host.pings_answered, 10u + host_link.lost());
+  ASSERT_TRUE(cop.clock_offset.has_value());
+  EXPECT_EQ(cop.clock_offset->samples, 10u);
+  EXPECT_EQ(cop.scans_fused + static_cast<std::size_t>(cop.scans_before_link), cop.scans_replayed);
+  EXPECT_EQ(cop.scans_abandoned, 0) << cop.last_abandoned;
+  std::cout << "[ measured ] pongs from seq 10 on lost: " << host_link.lost() << " pings given up, "
+            << cop.scans_fused << " of " << cop.scans_replayed << " scans fused\n";
+}
+
 TEST(Daemons, HandshakeIsRepeatedUntilALateHostAnswers) {
   // The host starts 1.2 s after the co-processor: HANDSHAKEs at 0, 0.5 and 1.0 s wait in the
   // loopback queue; the host answers each (duplicates are harmless) and the scans held meanwhile
@@ -274,15 +326,17 @@ TEST(ClockOffset, ShortestRoundTripBoundsTheTrueOffset) {
   EXPECT_LE(std::abs(e.offset_s - kOffsetS), e.uncertainty_s);
 }
 
-TEST(ClockOffset, HeartbeatCarriesItsStamp) {
+TEST(ClockOffset, HeartbeatCarriesItsSeqAndStamp) {
   const std::vector<uint8_t> bytes = encode_heartbeat(7, 12.345678901);
-  ASSERT_TRUE(heartbeat_time_s(bytes).has_value());
-  EXPECT_NEAR(*heartbeat_time_s(bytes), 12.345678901, 1e-9);
+  const std::optional<HeartbeatStamp> beat = decode_heartbeat(bytes);
+  ASSERT_TRUE(beat.has_value());
+  EXPECT_EQ(beat->seq, 7);
+  EXPECT_NEAR(beat->t_s, 12.345678901, 1e-9);
   std::vector<uint8_t> truncated(bytes.begin(), bytes.end() - 1);
-  EXPECT_FALSE(heartbeat_time_s(truncated).has_value());
+  EXPECT_FALSE(decode_heartbeat(truncated).has_value());
   const std::vector<uint8_t> other = protocol::encode(
       protocol::make_message(protocol::PoseRequest{common::Stamp::from_sec(1.0)}, 1, 1), {});
-  EXPECT_FALSE(heartbeat_time_s(other).has_value());
+  EXPECT_FALSE(decode_heartbeat(other).has_value());
 }
 
 TEST(Daemons, LatencySummaryUsesNearestRank) {

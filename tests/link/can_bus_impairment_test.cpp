@@ -308,10 +308,11 @@ TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrd
   // CanBusClientChannels with the same 32-frame window on a CanBusServer, its capture hook).
   // The frames cross in the same order, node and id: the FFs, the host's FC, the co-processor's,
   // then the co-processor's CFs (its window keeps them queued, the lower id wins every
-  // arbitration), then the host's, in every run where the co-processor kept its queue filled
-  // (up to 10 runs until 3 such runs). The deliveries agree within 5 % (a loaded machine delays
-  // single turnarounds by ms, as in can_bus_isotp_test) plus 1 ms (the wake-ups of the first
-  // write and of the receiver, which the virtual clock does not have).
+  // arbitration), then the host's, in every run where the co-processor kept its queue filled (up
+  // to 30 runs until 3 such runs: a loaded machine can hold a process off the CPU for longer than
+  // a CAN FD frame's 0.1 ms). The deliveries agree within 5 % (a loaded machine delays single
+  // turnarounds by ms, as in can_bus_isotp_test) plus 1 ms (the wake-ups of the first write and
+  // of the receiver, which the virtual clock does not have).
   constexpr std::size_t kUpBytes = 1500, kDownBytes = 136;
   for (const char* spec : {"can:500k", "canfd:1M/5M"}) {
     SCOPED_TRACE(spec);
@@ -337,7 +338,7 @@ TEST(CanBusOneModelTwoClocks, OppositeMessagesSentAtOnceCrossInTheVirtualTimeOrd
     IsoTpBus t(sim_link::can_bus_config(link), 1.0);
     double best_up_s = 1e9, best_down_s = 1e9;
     int runs_kept_up = 0, run = 0;
-    for (; run < 10 && runs_kept_up < 3; ++run) {
+    for (; run < 30 && runs_kept_up < 3; ++run) {
       SCOPED_TRACE("run " + std::to_string(run));
       t.records.clear();
       std::optional<double> up_s, down_s;

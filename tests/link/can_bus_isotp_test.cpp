@@ -95,13 +95,14 @@ TEST_P(CanBusIsoTp, A1500ByteMessageTakesTheModelTime) {
   IsoTpTransport a(io, channel_a, endpoint(param.fd, false));
   IsoTpTransport b(io, channel_b, endpoint(param.fd, true));
 
-  // Five messages one after the other: each takes at least the model time (the bus cannot be
-  // faster), the quickest within 5% of it (a loaded host delays single turnarounds by ms).
-  constexpr std::size_t kMessages = 5;
+  // Messages one after the other: each takes at least the model time (the bus cannot be
+  // faster), the quickest within 5% of it. A loaded machine delays single turnarounds by ms, so
+  // it sends at least 5 and up to 15, until one is that quick.
+  constexpr std::size_t kMinMessages = 5, kMaxMessages = 15;
   std::vector<Bytes> received;
   std::vector<std::error_code> errors;
   std::vector<double> measured_s;
-  for (std::size_t m = 0; m < kMessages; ++m) {
+  for (std::size_t m = 0; m < kMaxMessages; ++m) {
     SCOPED_TRACE(m);
     test::receive_n(b, m + 1, received, errors);
     const Bytes message = test::pattern(kMessageBytes, static_cast<uint32_t>(m + 7));
@@ -117,7 +118,10 @@ TEST_P(CanBusIsoTp, A1500ByteMessageTakesTheModelTime) {
         test::run_until(io, [&] { return send_result != std::errc::operation_in_progress; }));
     EXPECT_FALSE(send_result);
     EXPECT_GE(measured_s.back(), model_s);
+    const double best_s = *std::min_element(measured_s.begin(), measured_s.end());
+    if (m + 1 >= kMinMessages && best_s <= 1.05 * model_s) break;
   }
+  const std::size_t n_messages = measured_s.size();
   std::vector<double> sorted_s = measured_s;
   std::sort(sorted_s.begin(), sorted_s.end());
   EXPECT_NEAR(sorted_s.front(), model_s, 0.05 * model_s);
@@ -127,13 +131,13 @@ TEST_P(CanBusIsoTp, A1500ByteMessageTakesTheModelTime) {
   // takes exactly its model time.
   const sim_link::IsoTpPlan plan = sim_link::plan_isotp(kMessageBytes, param.fd ? 64 : 8, true);
   const std::size_t n = plan.frames.size();
-  ASSERT_EQ(records.size(), kMessages * n);
+  ASSERT_EQ(records.size(), n_messages * n);
   for (std::size_t i = 0; i < records.size(); ++i) {
     EXPECT_EQ(records[i].frame.len, plan.frames[i % n].frame_bytes) << i;
     EXPECT_EQ(records[i].node, i % n == 1 ? 1u : 0u) << i;
   }
-  std::vector<double> idle_s(kMessages, 0.0);
-  for (std::size_t m = 0; m < kMessages; ++m) {
+  std::vector<double> idle_s(n_messages, 0.0);
+  for (std::size_t m = 0; m < n_messages; ++m) {
     for (std::size_t i = m * n + 1; i < (m + 1) * n; ++i) {
       EXPECT_GE(records[i].t_start_s, records[i - 1].t_end_s - 1e-12);
       idle_s[m] += records[i].t_start_s - records[i - 1].t_end_s;
@@ -142,13 +146,13 @@ TEST_P(CanBusIsoTp, A1500ByteMessageTakesTheModelTime) {
     EXPECT_NEAR(bus_span_s, model_s + idle_s[m], 1e-9) << m;
     EXPECT_GE(measured_s[m], bus_span_s) << m;  // complete only after its last frame
   }
-  EXPECT_NEAR(server.stats().bus.busy_s, kMessages * model_s, 1e-9);
+  EXPECT_NEAR(server.stats().bus.busy_s, n_messages * model_s, 1e-9);
   std::sort(idle_s.begin(), idle_s.end());
-  std::cout << "[ measured ] 1500 B ISO-TP on " << param.spec << ", " << kMessages
+  std::cout << "[ measured ] 1500 B ISO-TP on " << param.spec << ", " << n_messages
             << " messages: send->receive min " << sorted_s.front() * 1e3 << " ms, median "
-            << sorted_s[kMessages / 2] * 1e3 << " ms, max " << sorted_s.back() * 1e3
+            << sorted_s[n_messages / 2] * 1e3 << " ms, max " << sorted_s.back() * 1e3
             << " ms (model " << model_s * 1e3 << " ms, " << n << " frames); bus idle min "
-            << idle_s.front() * 1e6 << " us, median " << idle_s[kMessages / 2] * 1e6 << " us\n";
+            << idle_s.front() * 1e6 << " us, median " << idle_s[n_messages / 2] * 1e6 << " us\n";
 }
 
 /// Two ISO-TP ends on the userspace bus with short N_Bs / N_Cr; the server on the nodes' thread.

@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <bit>
+#include <cctype>
 #include <cmath>
 #include <deque>
 #include <iostream>
 #include <map>
+#include <ostream>
 #include <random>
 #include <set>
 #include <string>
@@ -323,15 +325,27 @@ TEST(LinkedRun, BitsAreCountedFromWhatCrossedTheLink) {
 
 // The central baseline over the link is the float LIO: the same poses as CentralOdometry fed the
 // same events in one process.
-// A lossy CAN link: every message the bus model lost costs exactly the scan it belonged to, and
+struct LossyLink {
+  const char* link;
+  const char* impair;
+};
+
+std::ostream& operator<<(std::ostream& os, const LossyLink& l) {
+  return os << l.link << " " << l.impair;
+}
+
+class LinkedRunLoss : public ::testing::TestWithParam<LossyLink> {};
+
+// A lossy link (CAN frames lost on the bus model, UART frames lost or hit by bit errors, SPI
+// transfers lost or hit): every message the link lost costs exactly the scan it belonged to, and
 // nothing else. The oracle is the link's own record of what it lost: a lost POSE_REQUEST,
 // POSE_RESPONSE or MEASUREMENTS leaves its scan unfused; a lost STATE_UPDATE leaves it fused on
 // the host but out of the co-processor's map; each of those scans is abandoned once by the
 // co-processor; the run goes on to the end of the data.
-TEST(LinkedRun, EveryLostMessageCostsExactlyItsScan) {
+TEST_P(LinkedRunLoss, EveryLostMessageCostsExactlyItsScan) {
   const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
-  LinkedRunConfig config = livox_config(RunMode::kQlio, "can:1M");
-  config.link.impairments = sim_link::parse_impairment_spec("loss=0.002,seed=5");
+  LinkedRunConfig config = livox_config(RunMode::kQlio, GetParam().link);
+  config.link.impairments = sim_link::parse_impairment_spec(GetParam().impair);
   LinkedRun run(config, {});
   std::vector<LinkedScan> scans;
   for (const auto& event : seq.events) {
@@ -401,12 +415,23 @@ TEST(LinkedRun, EveryLostMessageCostsExactlyItsScan) {
   }
   EXPECT_LE(run_ended.size(), 10u);
   EXPECT_GT(last_fused, *unfused_by_loss.begin());
-  std::cout << "[ measured ] can:1M loss=0.002: " << scans.size() << " scans, "
+  std::cout << "[ measured ] " << GetParam() << ": " << scans.size() << " scans, "
             << scans.size() - unfused.size() - run_ended.size() << " fused, "
             << run.totals().messages_lost << " messages lost, " << abandoned.size()
             << " abandoned for a loss, " << run_ended.size() << " at the run's end, "
             << run.scans_timed_out() << " timed out\n";
 }
+
+INSTANTIATE_TEST_SUITE_P(Links, LinkedRunLoss,
+                         ::testing::Values(LossyLink{"can:1M", "loss=0.002,seed=5"},
+                                           LossyLink{"uart:921600", "loss=0.04,ber=2e-6,seed=5"},
+                                           LossyLink{"spi:10M", "loss=0.01,ber=1e-6,seed=5"}),
+                         [](const ::testing::TestParamInfo<LossyLink>& info) {
+                           std::string name = info.param.link;
+                           for (char& c : name)
+                             c = std::isalnum(static_cast<unsigned char>(c)) ? c : '_';
+                           return name;
+                         });
 
 TEST(LinkedRun, CentralOverTheLinkIsTheInProcessOdometry) {
   const Sequence& seq = sequence("mcd-livox", "day02", 3.0);

@@ -186,5 +186,40 @@ TEST(Impairments, SameSeedSameDraws) {
   EXPECT_LT(same_as_other, 5);
 }
 
+TEST(Impairments, AFrameOfBytesAndAFrameOfALengthMeetTheSameFate) {
+  // The bridges pass real bytes (link::UartBridge, link::SpiBridge), VirtualLink only lengths:
+  // with one seed and one sequence of frame lengths the fates are the same, frame by frame, and
+  // the bits flipped in the bytes are the count the length overload draws.
+  const ImpairmentConfig config =
+      parse_impairment_spec("loss=ge:0.05:0.5:0.01:0.8,ber=2e-4,delay=1ms,jitter=300us:normal");
+  Impairments bridge(config), virtual_time(config);
+  std::size_t lost = 0, hit = 0;
+  for (int i = 0; i < 3000; ++i) {
+    const std::size_t n = 1 + static_cast<std::size_t>(i * 37 % 1500);
+    const bool with_delay = i % 3 != 0;
+    std::vector<uint8_t> clean(n, 0xA5), frame = clean;
+    const FrameFate a = bridge.pass_frame(frame, with_delay);
+    const FrameFate b = virtual_time.pass_frame(n, with_delay);
+    ASSERT_EQ(a.lost, b.lost) << i;
+    ASSERT_EQ(a.bits_flipped, b.bits_flipped) << i;
+    ASSERT_EQ(a.delay_s, b.delay_s) << i;
+    std::size_t differing = 0;
+    for (std::size_t k = 0; k < n; ++k) {
+      differing += static_cast<std::size_t>(__builtin_popcount(frame[k] ^ clean[k]));
+    }
+    ASSERT_EQ(differing, a.bits_flipped) << i;
+    if (a.lost || !with_delay) {
+      EXPECT_EQ(a.delay_s, 0.0) << i;
+    }
+    if (a.lost) {
+      EXPECT_EQ(a.bits_flipped, 0u) << i;
+    }
+    lost += a.lost;
+    hit += a.bits_flipped > 0;
+  }
+  EXPECT_GT(lost, 100u);  // both draws were exercised
+  EXPECT_GT(hit, 500u);
+}
+
 }  // namespace
 }  // namespace qlio::sim_link

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <iostream>
@@ -350,13 +351,198 @@ TEST(VirtualLinkCanBus, ALostFrameLosesItsMessage) {
   EXPECT_GE(link.can_bus_stats()->frames_lost, lost);
 }
 
-TEST(VirtualLinkCanBus, ImpairmentsOnOtherLinksAreRefused) {
+TEST(VirtualLinkImpairments, WhatALinkCannotHaveIsRefusedByName) {
+  const auto message = [](LinkConfig config) {
+    try {
+      VirtualLink link(config);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
   LinkConfig config = parse_link_spec("uart:921600");
-  config.impairments = parse_impairment_spec("ber=1e-4");
-  EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
+  config.impairments = parse_impairment_spec("ber=1e-4,loss=0.01,delay=1ms,jitter=200us");
+  EXPECT_EQ(message(config), "accepted");
   config = parse_link_spec("spi:10M");
-  config.can_background = parse_can_background_spec("0x100:10:8");
-  EXPECT_THROW(VirtualLink{config}, std::invalid_argument);
+  config.impairments = parse_impairment_spec("ber=1e-4,loss=0.01");
+  EXPECT_EQ(message(config), "accepted");
+  config.impairments = parse_impairment_spec("loss=0.01,jitter=200us");
+  EXPECT_NE(message(config).find("delay/jitter impairments are not modelled on SPI"),
+            std::string::npos)
+      << message(config);
+  config = parse_link_spec("ideal");
+  config.impairments = parse_impairment_spec("loss=0.01");
+  EXPECT_NE(message(config).find("ideal link has no impairments"), std::string::npos);
+  for (const char* spec : {"spi:10M", "uart:921600"}) {
+    config = parse_link_spec(spec);
+    config.can_background = parse_can_background_spec("0x100:10:8");
+    EXPECT_NE(message(config).find("background traffic is modelled on CAN"), std::string::npos)
+        << spec;
+  }
+}
+
+/// The link's deliveries of `n` messages of `bytes`, each sent alone when the medium is free,
+/// alternately from the co-processor and the host.
+std::vector<Delivery> send_alone(VirtualLink& link, int n, std::size_t bytes) {
+  std::vector<Delivery> all;
+  double t_s = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const End from = i % 2 == 0 ? End::kCoprocessor : End::kHost;
+    all.push_back(link.send(from, bytes, t_s));
+    t_s = std::max(all.back().t_delivered_s, link.medium_free_at_s(from));
+  }
+  return all;
+}
+
+/// |observed - expected| of a binomial rate over n trials, in standard deviations.
+double sigmas(std::size_t hits, std::size_t n, double p) {
+  return std::abs(static_cast<double>(hits) / static_cast<double>(n) - p) /
+         std::sqrt(p * (1.0 - p) / static_cast<double>(n));
+}
+
+TEST(VirtualLinkImpairments, UartLosesAFrameAtTheLossRateOrItsBitErrorRate) {
+  // One UART frame per message: COBS(1500 B + CRC) + delimiter bytes, each exposing 8 data bits.
+  // Lost with P = 1 - (1 - p)(1 - ber)^(8 bytes), analytically; the timing stays the model's.
+  LinkConfig config = parse_link_spec("uart:921600");
+  config.impairments = parse_impairment_spec("loss=0.03,ber=4e-6,seed=11");
+  const MessageTiming timing = message_timing(config, 1500);
+  const double p = 1.0 - (1.0 - 0.03) * std::pow(1.0 - 4e-6, 8.0 * timing.data_bytes);
+  constexpr int kMessages = 6000;
+  VirtualLink link(config);
+  const std::vector<Delivery> all = send_alone(link, kMessages, 1500);
+  std::size_t lost = 0;
+  std::array<std::size_t, 2> lost_from{};
+  for (const Delivery& d : all) {
+    EXPECT_NEAR(d.t_delivered_s - d.t_start_s, timing.delivery_s, 1e-9);
+    EXPECT_EQ(d.wire_bits, timing.wire_bits);
+    lost += d.lost;
+    lost_from[d.from == End::kCoprocessor ? 0 : 1] += d.lost;
+  }
+  EXPECT_LT(sigmas(lost, kMessages, p), 4.0) << lost << " of " << kMessages << ", p " << p;
+  EXPECT_EQ(link.total_stats().messages_lost, lost);
+  // Each direction draws from its own generator (seed, seed + 1): both lose at the rate.
+  for (const std::size_t l : lost_from) EXPECT_LT(sigmas(l, kMessages / 2, p), 4.0) << l;
+  // The same seed gives the same losses.
+  VirtualLink again(config);
+  const std::vector<Delivery> repeat = send_alone(again, kMessages, 1500);
+  for (int i = 0; i < kMessages; ++i) ASSERT_EQ(repeat[i].lost, all[i].lost) << i;
+  std::cout << "[ measured ] uart:921600 loss=0.03,ber=4e-6, 1500 B: " << lost << " of "
+            << kMessages << " lost (analytic " << p * kMessages << ")\n";
+}
+
+TEST(VirtualLinkImpairments, UartDelayAndJitterDelayTheDeliveryInOrderNotTheMedium) {
+  LinkConfig config = parse_link_spec("uart:921600");
+  config.impairments = parse_impairment_spec("delay=2ms,jitter=1ms,seed=3");
+  // 1500 B take 16 ms on the wire, longer than the jitter's 2 ms span: the uniform delay
+  // U(1 ms, 3 ms) is seen whole (mean 2 ms, sd 1/sqrt(3) ms).
+  {
+    const MessageTiming timing = message_timing(config, 1500);
+    VirtualLink link(config);
+    double sum_s = 0.0, min_s = 1.0, max_s = 0.0;
+    double t_s = 0.0;
+    constexpr int kMessages = 400;
+    for (int i = 0; i < kMessages; ++i) {
+      link.submit(End::kCoprocessor, 1500, t_s, i);
+      t_s += timing.occupancy_s;
+    }
+    const std::vector<Delivery> all = drain(link);
+    ASSERT_EQ(all.size(), static_cast<std::size_t>(kMessages));
+    for (std::size_t i = 0; i < all.size(); ++i) {
+      EXPECT_EQ(all[i].tag, i);  // in order
+      // Back to back: the delay held no medium.
+      EXPECT_NEAR(all[i].t_start_s, static_cast<double>(i) * timing.occupancy_s, 1e-9);
+      const double extra_s = all[i].t_delivered_s - all[i].t_start_s - timing.delivery_s;
+      EXPECT_FALSE(all[i].lost);
+      sum_s += extra_s;
+      min_s = std::min(min_s, extra_s);
+      max_s = std::max(max_s, extra_s);
+    }
+    EXPECT_NEAR(sum_s / kMessages, 2e-3, 4 * 0.577e-3 / std::sqrt(kMessages));
+    EXPECT_GE(min_s, 1e-3 - 1e-12);
+    EXPECT_LE(max_s, 3e-3 + 1e-12);
+    EXPECT_LT(min_s, 1.1e-3);
+    EXPECT_GT(max_s, 2.9e-3);
+  }
+  // 10 B take 0.2 ms, less than the span: a frame never overtakes the one before it (each
+  // delivered at max(its own delay, the previous delivery), as link::UartBridge writes them).
+  {
+    config.impairments = parse_impairment_spec("delay=2ms,jitter=1ms,seed=3");
+    VirtualLink link(config);
+    for (int i = 0; i < 200; ++i) link.submit(End::kHost, 10, 0.0, i);
+    const std::vector<Delivery> all = drain(link);
+    std::size_t held = 0;
+    for (std::size_t i = 0; i < all.size(); ++i) {
+      EXPECT_EQ(all[i].tag, i);
+      if (i > 0) {
+        EXPECT_GE(all[i].t_delivered_s, all[i - 1].t_delivered_s);
+        held += all[i].t_delivered_s == all[i - 1].t_delivered_s;
+      }
+    }
+    EXPECT_GT(held, 20u);  // many would have overtaken
+  }
+}
+
+TEST(VirtualLinkImpairments, SpiLosesAMessageWhenATransferOfItIsLostOrHit) {
+  // 1500 B: 7 transfers of 256 B (248 B payload each). A message is lost when any of its
+  // transfers is: P = 1 - ((1 - p)(1 - ber)^(8 x 256))^7, analytically. A lost message still
+  // takes its transfers (the sender does not know), so the timing stays the model's.
+  LinkConfig config = parse_link_spec("spi:10M");
+  config.impairments = parse_impairment_spec("loss=0.005,ber=2e-6,seed=9");
+  const MessageTiming timing = message_timing(config, 1500);
+  ASSERT_EQ(timing.frames, 7u);
+  const double transfer_ok = (1.0 - 0.005) * std::pow(1.0 - 2e-6, 8.0 * 256);
+  const double p = 1.0 - std::pow(transfer_ok, 7.0);
+  constexpr int kMessages = 4000;
+  VirtualLink link(config);
+  const std::vector<Delivery> all = send_alone(link, kMessages, 1500);
+  std::size_t lost = 0;
+  for (const Delivery& d : all) {
+    EXPECT_NEAR(d.t_delivered_s - d.t_start_s, timing.delivery_s, 1e-9);
+    EXPECT_EQ(d.frames, 7u);
+    lost += d.lost;
+  }
+  EXPECT_LT(sigmas(lost, kMessages, p), 4.0) << lost << " of " << kMessages << ", p " << p;
+  EXPECT_EQ(link.total_stats().messages_lost, lost);
+  // A one-transfer message is lost at the per-transfer rate.
+  VirtualLink small(config);
+  std::size_t small_lost = 0;
+  for (const Delivery& d : send_alone(small, kMessages, 100)) small_lost += d.lost;
+  EXPECT_LT(sigmas(small_lost, kMessages, 1.0 - transfer_ok), 4.0) << small_lost;
+  std::cout << "[ measured ] spi:10M loss=0.005,ber=2e-6: 1500 B " << lost << " of " << kMessages
+            << " lost (analytic " << p * kMessages << "), 100 B " << small_lost << " (analytic "
+            << (1.0 - transfer_ok) * kMessages << ")\n";
+}
+
+TEST(VirtualLinkImpairments, SpiDirectionsSharingATransferAreHitIndependently) {
+  // Both ends' messages ride the same transfers, MOSI and MISO each with its own loss draws: a
+  // transfer lost for one direction is not lost for the other, so the two directions' losses
+  // are uncorrelated (here: the joint loss rate is the product of the two).
+  LinkConfig config = parse_link_spec("spi:10M");
+  config.impairments = parse_impairment_spec("loss=0.2,seed=2");
+  VirtualLink link(config);
+  constexpr int kPairs = 4000;
+  double t_s = 0.0;
+  for (int i = 0; i < kPairs; ++i) {
+    link.submit(End::kCoprocessor, 100, t_s, 2 * i);
+    link.submit(End::kHost, 100, t_s, 2 * i + 1);
+    t_s += 1e-3;
+  }
+  const std::vector<Delivery> all = drain(link);
+  ASSERT_EQ(all.size(), 2u * kPairs);
+  std::vector<bool> lost(2 * kPairs);
+  for (const Delivery& d : all) {
+    lost[d.tag] = d.lost;
+    EXPECT_EQ(d.frames, 1u);
+  }
+  std::size_t up = 0, down = 0, both = 0;
+  for (int i = 0; i < kPairs; ++i) {
+    up += lost[2 * i];
+    down += lost[2 * i + 1];
+    both += lost[2 * i] && lost[2 * i + 1];
+  }
+  EXPECT_LT(sigmas(up, kPairs, 0.2), 4.0) << up;
+  EXPECT_LT(sigmas(down, kPairs, 0.2), 4.0) << down;
+  EXPECT_LT(sigmas(both, kPairs, 0.04), 4.0) << both;
 }
 
 // ---- event-driven: messages interleave, out-of-order submissions ------------------------------
