@@ -167,7 +167,9 @@ void CoprocessorDaemon::retry_handshake() {
 }
 
 void CoprocessorDaemon::send_ping() {
-  if (finished_ || replay_.done()) return;
+  // Also during the drain (a host that answers is alive, whatever a lossy link cost), until
+  // every scan is accounted for.
+  if (finished_ || all_accounted()) return;
   ping_sent_s_ = replay_.replay_time_s(SteadyClock::now());
   ping_out_seq_ = ping_seq_++;
   link_.send(encode_heartbeat(ping_out_seq_, *ping_sent_s_));
@@ -198,12 +200,16 @@ void CoprocessorDaemon::on_pong(const HeartbeatStamp& pong, SteadyClock::time_po
   check_done();
 }
 
-void CoprocessorDaemon::check_done() {
-  if (finished_ || !replay_.done()) return;
+bool CoprocessorDaemon::all_accounted() const {
   const auto accounted = scans_fused_ + static_cast<std::size_t>(node_.scans_before_link()) +
                          static_cast<std::size_t>(node_.scans_abandoned());
+  return replay_.done() && accounted >= scans_replayed_;
+}
+
+void CoprocessorDaemon::check_done() {
+  if (finished_ || !replay_.done()) return;
   // An outstanding ping is waited for: the host's answer would otherwise meet a closed link.
-  if (accounted >= scans_replayed_ && !ping_sent_s_) {
+  if (all_accounted() && !ping_sent_s_) {
     finish(false);
     return;
   }

@@ -35,8 +35,9 @@ struct CoprocessorDaemonConfig {
   ReplayConfig replay;
   /// After the last scan: how long to wait for outstanding STATE_UPDATEs before giving up [s].
   double drain_timeout_s = 5.0;
-  /// Clock-offset pings (HEARTBEAT ping-pong) while the data runs: the first kPingBurst back to
-  /// back once the link is up, then one every ping_period_s [s]; 0: none.
+  /// Clock-offset pings (HEARTBEAT ping-pong) from the link coming up to the end of the drain:
+  /// the first kPingBurst back to back, then one every ping_period_s [s]; 0: none. Their pongs
+  /// during the drain tell a live host (normal end) from a silent one (timed_out).
   double ping_period_s = 0.5;
   /// A ping whose pong has not come after this long is counted lost and the next is sent [s].
   double ping_timeout_s = 1.0;
@@ -110,6 +111,8 @@ class CoprocessorDaemon {
   void collect_reports();
   void retry_handshake();
   void send_ping();
+  /// The replay ended and every scan it sent is fused or abandoned.
+  bool all_accounted() const;
   void on_pong(const HeartbeatStamp& pong, SteadyClock::time_point now);
   void check_done();
   void finish(bool timed_out);

@@ -122,6 +122,7 @@ void validate(const LinkConfig& config) {
         require_positive_finite(config.data_bitrate_bps, "data_bitrate_bps");
       }
       require_non_negative_finite(config.isotp.stmin_s, "isotp.stmin_s");
+      require_non_negative_finite(config.isotp.n_bs_timeout_s, "isotp.n_bs_timeout_s");
       if (config.isotp.tx_window_frames == 0) {
         throw std::invalid_argument("link config: isotp.tx_window_frames must be at least 1");
       }

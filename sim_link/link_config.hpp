@@ -55,6 +55,10 @@ struct IsoTpConfig {
   /// its FCs, one FIFO in write order), like the real-time client's transmit window: with STmin 0
   /// an end queues its CFs back to back up to this many; 1: one frame at a time. At least 1.
   std::size_t tx_window_frames = kCanTxWindowFrames;
+  /// N_Bs: how long the sender waits for an FC after its FF (or a block's last CF) crossed, as
+  /// link::IsoTpConfig::n_bs_timeout_s [s]. After a lost FF or FC the sender's next message
+  /// starts only when it has expired.
+  double n_bs_timeout_s = 1.0;
 };
 
 /// Periodic frames of another ECU on a CAN bus (background traffic): released at offset_s +

@@ -391,8 +391,14 @@ void VirtualLink::can_on_transmission(const CanTransmission& tx) {
     node.write_done_bus_s = tx.t_end_s;
   }
   CanFlow& flow = *flows_[f];
-  const IsoTpFrame& frame = flow.plan.frames[flow.in_flight.front()];
+  const std::size_t in_plan = flow.in_flight.front();
+  const IsoTpFrame& frame = flow.plan.frames[in_plan];
   flow.in_flight.pop_front();
+  // The sender's N_Bs runs from the end of a frame an FC answers (the FF, a block's last CF).
+  if (in_plan + 1 < flow.plan.frames.size() &&
+      flow.plan.frames[in_plan + 1].type == IsoTpFrameType::kFlowControl) {
+    flow.n_bs_from_bus_s = tx.t_end_s;
+  }
   const bool fc = frame.type == IsoTpFrameType::kFlowControl;
   Delivery& delivery = flow.delivery;
   if (delivery.frames + delivery.fc_frames == 0) {
@@ -418,7 +424,13 @@ void VirtualLink::can_finish(std::size_t f) {
   CanFlow& flow = *flows_[f];
   flow.delivery.t_delivered_s = bus_origin_s_ + flow.last.t_deliver_s + config_.latency_s;
   const double free_s = bus_origin_s_ + (flow.last.t_end_s + config_.frame_gap_s);
-  sender_free_at_s_[f] = free_s;
+  // A lost FF or FC (ended, with an FC awaited; a lost SF awaits none): the sender gives the
+  // message up when its N_Bs expires, and only then starts the next.
+  const bool awaits_fc = flow.ended && flow.n_bs_from_bus_s.has_value();
+  sender_free_at_s_[f] =
+      awaits_fc
+          ? std::max(free_s, bus_origin_s_ + (*flow.n_bs_from_bus_s + config_.isotp.n_bs_timeout_s))
+          : free_s;
   free_at_s_[0] = std::max(free_at_s_[0], free_s);
   finish(flow.delivery, flow.busy_s);
   flows_[f].reset();

@@ -88,9 +88,11 @@ struct LinkStats {
 ///   the lower id wins, and with a window of 1 (one frame at a time) a frame the other end
 ///   already has waiting starts first, so two opposite messages interleave frame by frame,
 ///   while with a larger window the lower id's queued CFs win every arbitration until its
-///   window drains. A lone message on an idle bus without background traffic takes exactly
-///   message_timing (the model restarts its time origin when the bus is idle, so the times are
-///   the same sums).
+///   window drains. A lost FF or FC ends the message, and its sender starts its next message
+///   only when its N_Bs (isotp.n_bs_timeout_s from the end of the frame the FC answers) expired,
+///   as link::IsoTpEngine does. A lone message on an idle bus without background traffic takes
+///   exactly message_timing (the model restarts its time origin when the bus is idle, so the times
+///   are the same sums).
 /// - SPI: one master-clocked full-duplex medium: transfers back to back (transfer + gap) while
 ///   either end has a message ready; each transfer carries one segment (spi_transfer_count) of
 ///   each end's current message, so the two directions share the transfers; a message is
@@ -191,6 +193,8 @@ class VirtualLink {
     CanTransmission last;               ///< the last frame that crossed, bus time
     double start_bus_s = 0.0;           ///< bus time of the message start
     bool ended = false;                 ///< a lost SF, FF or FC ended it: nothing more is written
+    /// Bus time the sender's N_Bs started: the end of the last frame that awaits an FC.
+    std::optional<double> n_bs_from_bus_s;
     Delivery delivery;
     double busy_s = 0.0;  ///< its frames' bus time, errors included
   };

@@ -14,6 +14,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -228,15 +229,15 @@ TEST(Daemons, LoopbackRunMatchesTheVirtualTimeRun) {
   expect_like_oracle(r, "loopback");
 }
 
-/// The host's end of a link that silently loses the host's pongs from seq first_lost on (the
-/// send completes, nothing arrives), as a lossy link would; everything else goes through.
-class LosingPongs : public link::Transport {
+/// One end of a link that silently loses the messages `lose` picks (the send completes, nothing
+/// arrives), as a lossy link would; everything else goes through.
+class LosingSends : public link::Transport {
  public:
-  LosingPongs(boost::asio::io_context& io, link::Transport& inner, uint16_t first_lost)
-      : io_(io), inner_(inner), first_lost_(first_lost) {}
+  using Predicate = std::function<bool(const link::Bytes&)>;
+  LosingSends(boost::asio::io_context& io, link::Transport& inner, Predicate lose)
+      : io_(io), inner_(inner), lose_(std::move(lose)) {}
   void async_send(link::Bytes message, SendHandler handler) override {
-    const std::optional<HeartbeatStamp> pong = decode_heartbeat(message);
-    if (pong && pong->seq >= first_lost_) {
+    if (lose_(message)) {
       ++lost_;
       boost::asio::post(io_, [handler = std::move(handler)] { handler({}); });
       return;
@@ -246,13 +247,13 @@ class LosingPongs : public link::Transport {
   void async_receive(ReceiveHandler handler) override { inner_.async_receive(std::move(handler)); }
   void close() override { inner_.close(); }
   link::TransportStats stats() const override { return inner_.stats(); }
-  std::string describe() const override { return "losing pongs over " + inner_.describe(); }
+  std::string describe() const override { return "losing sends over " + inner_.describe(); }
   uint64_t lost() const { return lost_; }
 
  private:
   boost::asio::io_context& io_;
   link::Transport& inner_;
-  uint16_t first_lost_;
+  Predicate lose_;
   uint64_t lost_ = 0;
 };
 
@@ -262,7 +263,10 @@ TEST(Daemons, ALostPongCostsItsPingNotTheRun) {
   // the 10 answered pings.
   boost::asio::io_context io;
   auto [cop_end, host_end] = link::make_loopback_pair(io);
-  LosingPongs host_link(io, *host_end, 10);
+  LosingSends host_link(io, *host_end, [](const link::Bytes& m) {
+    const std::optional<HeartbeatStamp> pong = decode_heartbeat(m);
+    return pong && pong->seq >= 10;
+  });
   const DaemonResult r = run_daemons(io, *cop_end, host_link);
   const CoprocessorDaemonReport& cop = r.coprocessor;
   EXPECT_FALSE(cop.timed_out);
@@ -276,6 +280,37 @@ TEST(Daemons, ALostPongCostsItsPingNotTheRun) {
   EXPECT_EQ(cop.scans_abandoned, 0) << cop.last_abandoned;
   std::cout << "[ measured ] pongs from seq 10 on lost: " << host_link.lost() << " pings given up, "
             << cop.scans_fused << " of " << cop.scans_replayed << " scans fused\n";
+}
+
+TEST(Daemons, ALossAtTheEndThatLeavesTheHostWaitingIsANormalEnd) {
+  // The next-to-last scan's MEASUREMENTS are lost: the host waits for them (its timeout needs
+  // IMU 0.5 s past that scan, which the data does not have) and answers no more requests. The
+  // co-processor pings on through its drain, the host answers, so the run ends normally with
+  // the last two scans abandoned (run_ended) and every other one fused.
+  const std::size_t scans = livox_bag().scans;
+  std::optional<uint32_t> lost_scan;
+  boost::asio::io_context io;
+  auto [cop_end, host_end] = link::make_loopback_pair(io);
+  uint32_t measurements_seen = 0;
+  LosingSends cop_link(io, *cop_end, [&](const link::Bytes& m) {
+    const std::optional<protocol::Header> h = protocol::decode_header(m);
+    if (!h || h->type != protocol::MessageType::kMeasurements) return false;
+    if (++measurements_seen != scans - 1) return false;
+    lost_scan = h->scan_id;
+    return true;
+  });
+  const DaemonResult r = run_daemons(io, cop_link, *host_end);
+  const CoprocessorDaemonReport& cop = r.coprocessor;
+  ASSERT_TRUE(lost_scan.has_value()) << measurements_seen << " MEASUREMENTS of " << scans;
+  EXPECT_FALSE(cop.timed_out);
+  EXPECT_EQ(cop.scans_replayed, scans);
+  EXPECT_EQ(cop.scans_abandoned, 2) << cop.last_abandoned;
+  EXPECT_EQ(cop.scans_fused, scans - 2);
+  EXPECT_EQ(r.host.scans_fused, scans - 2);
+  EXPECT_NE(cop.last_abandoned.find("run_ended"), std::string::npos) << cop.last_abandoned;
+  std::cout << "[ measured ] MEASUREMENTS of scan " << *lost_scan << " lost: " << cop.scans_fused
+            << " of " << scans << " fused, " << cop.scans_abandoned << " abandoned ("
+            << cop.last_abandoned << ")\n";
 }
 
 TEST(Daemons, HandshakeIsRepeatedUntilALateHostAnswers) {

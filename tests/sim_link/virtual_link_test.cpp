@@ -351,6 +351,35 @@ TEST(VirtualLinkCanBus, ALostFrameLosesItsMessage) {
   EXPECT_GE(link.can_bus_stats()->frames_lost, lost);
 }
 
+TEST(VirtualLinkCanBus, ALostFirstFrameHoldsTheSenderForNBs) {
+  // Every frame lost: the FF of the first 1500 B message never reaches the receiver, so no FC
+  // comes; its sender gives it up N_Bs after the FF crossed and only then starts the next
+  // message. A lost SF awaits no FC: the next message follows at once.
+  LinkConfig config = parse_link_spec("can:500k");
+  config.impairments = parse_impairment_spec("loss=1");
+  config.isotp.n_bs_timeout_s = 0.25;
+  const double frame_s =
+      static_cast<double>(can_frame_bits(8, false, Stuffing::kWorstCase)) / 500e3;
+  {
+    VirtualLink link(config);
+    link.submit(End::kCoprocessor, 1500, 0.0, 1);
+    link.submit(End::kCoprocessor, 1500, 0.0, 2);
+    const std::vector<Delivery> all = drain(link);
+    ASSERT_EQ(all.size(), 2u);
+    EXPECT_TRUE(tagged(all, 1).lost);
+    EXPECT_EQ(tagged(all, 1).frames, 1u);  // the FF only
+    EXPECT_NEAR(tagged(all, 2).t_start_s, frame_s + 0.25, 1e-9);
+  }
+  {
+    VirtualLink link(config);
+    link.submit(End::kCoprocessor, 7, 0.0, 1);
+    link.submit(End::kCoprocessor, 7, 0.0, 2);
+    const std::vector<Delivery> all = drain(link);
+    ASSERT_EQ(all.size(), 2u);
+    EXPECT_NEAR(tagged(all, 2).t_start_s, frame_s, 1e-9);
+  }
+}
+
 TEST(VirtualLinkImpairments, WhatALinkCannotHaveIsRefusedByName) {
   const auto message = [](LinkConfig config) {
     try {
