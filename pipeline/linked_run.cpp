@@ -153,7 +153,7 @@ void LinkedRun::handle_delivery(const sim_link::Delivery& d) {
   totals_.frames += d.frames;
   totals_.error_frames += d.error_frames;
   const protocol::Header h = header_of(message.bytes);
-  if (d.lost) {  // the receiver dropped it (CAN loss): it never arrives
+  if (d.lost) {  // the receiver dropped it (a lost or corrupted frame): it never arrives
     ++totals_.messages_lost;
     lost_.push_back({h.type, h.scan_id});
     return;

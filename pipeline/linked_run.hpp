@@ -79,7 +79,7 @@ struct LinkedScan {
 struct LinkTotals {
   uint64_t messages = 0, message_bytes = 0, wire_bits = 0, frames = 0;
   double busy_s = 0;
-  uint64_t messages_lost = 0;  ///< CAN impairments: sent, never delivered (sim_link::Delivery)
+  uint64_t messages_lost = 0;  ///< impairments: sent, never delivered (sim_link::Delivery::lost)
   uint64_t error_frames = 0;   ///< CAN impairments: error frames (each one a retransmission)
 };
 
