@@ -87,7 +87,6 @@ class HostDaemon {
   DoneHandler on_done_;
   std::vector<host::HostScanReport> reports_;
   bool replay_started_ = false;
-  uint16_t pong_seq_ = 0;
   uint64_t pings_answered_ = 0;
   bool finished_ = false, timed_out_ = false;
 };
