@@ -335,7 +335,9 @@ TEST(Daemons, PtyUartRunMatchesTheVirtualTimeRunWithinLatency) {
   auto [cop_end, host_end] = link::make_pty_uart_pair(io, uart);
   const DaemonResult r = run_daemons(io, *cop_end, *host_end);
   expect_like_oracle(r, "uart 921600");
+#ifndef __SANITIZE_ADDRESS__  // the latency target is the uninstrumented build's (as RunHil's)
   EXPECT_LT(r.coprocessor.latency.p99_ms, 100.0);
+#endif
   EXPECT_GT(r.coprocessor.latency.p50_ms, 0.0);
   EXPECT_GT(r.coprocessor.transport.wire_bytes_sent, r.coprocessor.transport.payload_bytes_sent);
 }
@@ -508,7 +510,9 @@ TEST(DaemonExecutables, TwoProcessesOverAPtyLineMatchTheVirtualTimeRun) {
   EXPECT_EQ(cs["messages_received"], hs["messages_sent"]);
   EXPECT_EQ(cs["wire_bytes_sent"], hs["wire_bytes_received"]);
   EXPECT_EQ(cs["wire_bytes_received"], hs["wire_bytes_sent"]);
+#ifndef __SANITIZE_ADDRESS__  // the latency target is the uninstrumented build's (as RunHil's)
   EXPECT_LT(c["latency"]["p99_ms"].get<double>(), 100.0);
+#endif
   expect_clock_offset_within_its_bound(c["clock_offset"], c["replay_start_steady_ns"],
                                        h["replay_start_steady_ns"], h["pings_answered"]);
 
