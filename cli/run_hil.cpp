@@ -37,15 +37,15 @@ struct HilLink {
 
 HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   const std::string& spec = o.link;
-  const sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
-  try {  // refused here, before any process starts
-    const sim_link::ImpairmentConfig impairments = sim_link::parse_impairment_spec(o.impair);
-    if (link.kind == sim_link::LinkKind::kSpi) {
-      sim_link::require_no_spi_delay(impairments, "--impair");
-    }
-  } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("--hil --link '{}': {}", spec, e.what()));
+  sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
+  const bool can = link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd;
+  if (!can && o.background != "none") {
+    throw common::InputError(fmt::format(
+        "--hil --link '{}': --background is traffic of other ECUs on a CAN bus (can:RATE or "
+        "canfd:ARB/DATA only)",
+        spec));
   }
+  apply_impairments(link, o);  // what the link cannot have is refused before any process starts
   HilLink h;
   h.emulator_args = {"--link",       spec,
                      "--ready-file", (dir / "link.ready").string(),
@@ -53,7 +53,7 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   // The emulator's impairments, as the virtual-time run's model gets them (per CAN frame on the
   // bus model, per UART frame, per SPI transfer and direction).
   if (o.impair != "none") h.emulator_args.insert(h.emulator_args.end(), {"--impair", o.impair});
-  if (link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd) {
+  if (can) {
     const std::string socket = (dir / "canbus.sock").string();
     const std::string suffix = link.kind == sim_link::LinkKind::kCanFd ? "@fd" : "";
     h.capture = dir / "capture.pcap";
@@ -66,12 +66,6 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
     }
     h.coprocessor_link = h.host_link = "canbus:" + socket + suffix;
     return h;
-  }
-  if (o.background != "none") {
-    throw common::InputError(fmt::format(
-        "--hil --link '{}': --background is traffic of other ECUs on a CAN bus (can:RATE or "
-        "canfd:ARB/DATA only)",
-        spec));
   }
   if (link.kind == sim_link::LinkKind::kUart) {
     const std::string baud = fmt::format("{:.0f}", link.bitrate_bps);

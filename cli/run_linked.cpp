@@ -40,16 +40,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   } catch (const std::invalid_argument& e) {
     throw common::InputError(fmt::format("--link: {}", e.what()));
   }
-  try {
-    c.link.impairments = sim_link::parse_impairment_spec(o.impair);
-    c.link.can_background = sim_link::parse_can_background_spec(o.background);
-    sim_link::validate(c.link);
-    if (c.link.kind == sim_link::LinkKind::kCan || c.link.kind == sim_link::LinkKind::kCanFd) {
-      sim_link::validate(sim_link::can_bus_config(c.link));
-    }
-  } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("--impair/--background: {}", e.what()));
-  }
+  apply_impairments(c.link, o);
   c.measured_compute = !o.zero_compute;
   return c;
 }

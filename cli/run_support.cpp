@@ -13,6 +13,7 @@
 #include "dataset/limited_source.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "sim_link/can_bus_model.hpp"
 
 namespace qlio::cli {
 
@@ -133,6 +134,19 @@ std::ofstream open_output(const std::filesystem::path& path) {
   std::ofstream stream(path);
   if (!stream) throw common::InputError(fmt::format("cannot write {}", path.string()));
   return stream;
+}
+
+void apply_impairments(sim_link::LinkConfig& link, const RunOptions& o) {
+  try {
+    link.impairments = sim_link::parse_impairment_spec(o.impair);
+    link.can_background = sim_link::parse_can_background_spec(o.background);
+    sim_link::validate(link);
+    if (link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd) {
+      sim_link::validate(sim_link::can_bus_config(link));
+    }
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("--impair/--background: {}", e.what()));
+  }
 }
 
 nlohmann::json read_json_file(const std::filesystem::path& path) {

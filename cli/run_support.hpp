@@ -15,6 +15,7 @@
 #include "dataset/sim_source.hpp"
 #include "host/state.hpp"
 #include "pipeline/lio_profile.hpp"
+#include "sim_link/link_config.hpp"
 
 namespace qlio::cli {
 
@@ -36,7 +37,7 @@ struct RunOptions {
   bool quiet = false;
   // Linked runs (every mode but central without --link).
   std::string link;             ///< empty: central runs in-process, the other modes over spi:10M
-  std::string impair = "none";  ///< CAN links: sim_link::parse_impairment_spec
+  std::string impair = "none";  ///< sim_link::parse_impairment_spec (apply_impairments)
   std::string background = "none";  ///< CAN links: sim_link::parse_can_background_spec
   int l_p = 12, l_n = 3, l_z = 2;
   double r_thr_m = 0.0;  ///< 0: the profile's
@@ -86,6 +87,10 @@ std::ofstream open_output(const std::filesystem::path& path);
 /// A JSON file a run wrote (summary.json, the daemons' reports); throws common::InputError
 /// naming the path when it is missing or not JSON.
 nlohmann::json read_json_file(const std::filesystem::path& path);
+
+/// Sets --impair and --background on `link` and validates it (sim_link::validate, and on CAN the
+/// bus model's config): what one link cannot have is refused by name. Throws common::InputError.
+void apply_impairments(sim_link::LinkConfig& link, const RunOptions& o);
 /// The wall clock the cores' stage timers read [s].
 double wall_seconds();
 /// The output directory, created.
