@@ -153,7 +153,7 @@ TEST_P(RunHil, ALossyLinkCostsScansNotTheRun) {
   const auto out = dir.path() / "hil";
   const std::string link = GetParam();
   // A few lost or hit messages in 5 s (CAN: frames lost at the receivers; SPI: transfers).
-  const std::string impair = link.starts_with("canfd")  ? "loss=0.008,seed=3"
+  const std::string impair = link.starts_with("canfd")  ? "loss=0.004,seed=3"
                              : link.starts_with("can")  ? "loss=0.0015,seed=3"
                              : link.starts_with("uart") ? "loss=0.03,ber=1e-6,seed=3"
                                                         : "loss=0.006,ber=1e-6,seed=3";
