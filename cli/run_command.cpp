@@ -290,6 +290,11 @@ void add_run_command(CLI::App& app) {
          "residuals stay those at the IMU prior; 0 = the paper's single association; default: "
          "the profile's refine_iterations)")
       ->check(CLI::Range(0, 20));
+  cmd->add_option("--max-bytes", opts->max_message_bytes,
+                  "qlio: cap on each MEASUREMENTS message [bytes], kept by choosing the "
+                  "measurements that tell most about the pose (0 = no cap; default: the profile's "
+                  "max_message_bytes)")
+      ->check(CLI::Range(0, 65535));
   cmd->add_option("--limit", opts->limit_s,
                   "bag: run on the first S seconds of data only (0: all; --hil: --duration)")
       ->check(CLI::NonNegativeNumber);

@@ -33,6 +33,8 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
                                               : host::QuantizedUpdateMethod::kQmap;
   c.update.newton_steps = o.newton_steps;
   c.refine = profile.refine;
+  c.budget = profile.budget;
+  if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
   c.host_point_var_m2 = profile.host_point_var_m2;
   try {
@@ -117,7 +119,8 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"estimator", o.estimator},
         {"newton_steps", o.newton_steps},
         {"refine_iterations", run.config().refine.iterations},
-        {"host_point_var_m2", run.config().host_point_var_m2}}},
+        {"host_point_var_m2", run.config().host_point_var_m2},
+        {"max_message_bytes", run.config().budget.max_message_bytes}}},
       {"scans", result.estimate.size()},
       {"scans_dropped", run.scans_dropped()},
       {"rejected_messages", run.rejected_messages()},

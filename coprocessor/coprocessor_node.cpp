@@ -49,6 +49,22 @@ RqMeasurement rq_measurement(const PlaneMatch& match, const protocol::Quantizer&
   return m;
 }
 
+/// The rQ buckets cut to the MEASUREMENTS byte cap by information (budget_select.hpp); the
+/// rows are taken at the prior attitude of the LiDAR.
+std::vector<RqBucket> keep_within_budget(std::vector<RqBucket> buckets,
+                                         const std::vector<RqMeasurement>& rq,
+                                         const Eigen::Matrix3d& R_world_lidar,
+                                         const CoprocessorConfig& config) {
+  if (config.budget.max_message_bytes == 0 ||
+      config.quantizer.encoding != protocol::MeasurementEncoding::kQuantized) {
+    return buckets;
+  }
+  std::vector<Eigen::Matrix<double, 6, 1>> rows;
+  rows.reserve(rq.size());
+  for (const auto& m : rq) rows.push_back(pose_jacobian(m.normal_world, R_world_lidar * m.p_lidar));
+  return select_to_budget(buckets, rows, config.quantizer, config.budget);
+}
+
 }  // namespace
 
 std::string_view to_string(AbandonReason reason) {
@@ -224,7 +240,9 @@ Bytes Coprocessor::process_split(PendingScan& pending) {
     keys.reserve(rq.size());
     points.reserve(rq.size());
     for (const auto& m : rq) keys.push_back(m.key), points.push_back(m.p_lidar);
-    const auto buckets = rq_resample(keys, points, config_.resample, pending.scan_id);
+    const auto buckets =
+        keep_within_budget(rq_resample(keys, points, config_.resample, pending.scan_id), rq,
+                           (T_world_body_prior * config_.T_body_lidar).linear(), config_);
     t_resample = now();
 
     for (const auto& bucket : buckets) {

@@ -12,6 +12,7 @@
 
 #include "common/sensor_data.hpp"
 #include "coprocessor/association_refine.hpp"
+#include "coprocessor/budget_select.hpp"
 #include "coprocessor/local_map.hpp"
 #include "coprocessor/plane_association.hpp"
 #include "coprocessor/preprocess.hpp"
@@ -40,6 +41,7 @@ struct CoprocessorConfig {
   Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
   protocol::QuantizerParams quantizer;
   RqResampleConfig resample;
+  BudgetSelectConfig budget;  ///< MEASUREMENTS byte cap (quantized encoding; default none)
   protocol::ScanCodecConfig scan_codec;  ///< kScanCodec only
   /// Split mode: the most scans held waiting for the host (a dead host must not make the
   /// co-processor keep every LiDAR scan); beyond it the oldest is abandoned. At least 1.

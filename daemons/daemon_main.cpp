@@ -125,6 +125,7 @@ pipeline::LinkedRunConfig daemon_run_config(const pipeline::LioProfile& profile,
   c.quantizer = profile.quantizer;
   c.resample = profile.resample;
   c.refine = profile.refine;
+  c.budget = profile.budget;
   c.host_point_var_m2 = profile.host_point_var_m2;
   return c;
 }

@@ -72,6 +72,7 @@ coprocessor::CoprocessorConfig coprocessor_node_config(const LinkedRunConfig& c)
                                                     : protocol::MeasurementEncoding::kQuantized;
   cop.resample = c.resample;
   cop.refine = c.refine;
+  cop.budget = c.budget;
   if (c.mode == RunMode::kRqrs) cop.resample.enabled = true;
   cop.scan_codec = c.scan_codec;
   cop.scan_codec.codec = c.mode == RunMode::kInt8    ? protocol::ScanCodec::kInt8MinMax

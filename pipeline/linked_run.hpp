@@ -38,6 +38,7 @@ struct LinkedRunConfig {
   protocol::QuantizerParams quantizer;
   coprocessor::RqResampleConfig resample;
   coprocessor::AssociationRefineConfig refine;  ///< co-processor re-association (split modes)
+  coprocessor::BudgetSelectConfig budget;       ///< MEASUREMENTS byte cap (qlio mode)
   double host_point_var_m2 = 0.0;               ///< split host's point variance [m^2]; 0: lio's
   host::QuantizedUpdateConfig update;
   protocol::ScanCodecConfig scan_codec;  ///< codec options (the codec follows the mode)

@@ -124,7 +124,7 @@ void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& prof
   auto& rs = profile.resample;
   read_section(root, source, "qlio",
                {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "rq_mode", "ds0_m", "alpha", "seed",
-                "refine_iterations", "host_point_var_m2"},
+                "refine_iterations", "host_point_var_m2", "max_message_bytes"},
                [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
                  if (key == "l_p") q.l_p = positive_int(s, key, n, 16);
                  if (key == "l_n") q.l_n = positive_int(s, key, n, 8);
@@ -147,6 +147,13 @@ void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& prof
                    if (profile.refine.iterations < 0 || profile.refine.iterations > 20) {
                      s.fail(key, "must be in [0, 20]");
                    }
+                 }
+                 if (key == "max_message_bytes") {
+                   const int bytes = s.scalar<int>(key, n);
+                   if (bytes != 0 && (bytes < 64 || bytes > 65535)) {
+                     s.fail(key, "must be 0 (no cap) or in [64, 65535]");
+                   }
+                   profile.budget.max_message_bytes = static_cast<std::size_t>(bytes);
                  }
                  if (key == "host_point_var_m2") {
                    profile.host_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);

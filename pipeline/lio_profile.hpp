@@ -3,6 +3,7 @@
 #include <string_view>
 
 #include "coprocessor/association_refine.hpp"
+#include "coprocessor/budget_select.hpp"
 #include "coprocessor/rq_resample.hpp"
 #include "dataset/profile.hpp"
 #include "pipeline/central_odometry.hpp"
@@ -17,6 +18,7 @@ struct LioProfile {
   protocol::QuantizerParams quantizer;          ///< the split's quantizer (section `qlio:`)
   coprocessor::RqResampleConfig resample;       ///< rQ resampling (section `qlio:`)
   coprocessor::AssociationRefineConfig refine;  ///< co-processor re-association (`qlio:`)
+  coprocessor::BudgetSelectConfig budget;       ///< MEASUREMENTS byte cap (`qlio:`)
   /// The split host's point-to-plane variance [m^2]; 0: the central estimator's
   /// laser_point_cov_m2. The split sends ~30x fewer measurements than the central filter uses,
   /// so the central value's inflation for correlated neighbours does not fit it.

@@ -488,13 +488,17 @@ std::size_t measurement_count(const Measurements& measurements) {
   return n;
 }
 
-std::size_t quantized_stream_bits(const Measurements& measurements, const QuantizerParams& params) {
+std::size_t group_bits(std::size_t members, const QuantizerParams& params) {
   const std::size_t member_bits = static_cast<std::size_t>(params.l_z + 3 * params.l_p);
+  const std::size_t gamma = 2 * static_cast<std::size_t>(std::bit_width(members) - 1) + 1;
+  return static_cast<std::size_t>(3 * params.l_n) + gamma + members * member_bits;
+}
+
+std::size_t quantized_stream_bits(const Measurements& measurements, const QuantizerParams& params) {
   std::size_t bits = 0;
   for (const MeasurementGroup& g : measurements.groups) {
-    const std::size_t n = g.members.size();
-    const std::size_t gamma = n == 0 ? 0 : 2 * static_cast<std::size_t>(std::bit_width(n) - 1) + 1;
-    bits += static_cast<std::size_t>(3 * params.l_n) + gamma + n * member_bits;
+    bits += g.members.empty() ? static_cast<std::size_t>(3 * params.l_n)
+                              : group_bits(g.members.size(), params);
   }
   return bits;
 }

@@ -48,6 +48,14 @@ std::optional<Header> decode_header(std::span<const uint8_t> bytes, std::string*
 /// Number of measurements carried (members of all groups plus floats).
 std::size_t measurement_count(const Measurements& measurements);
 
+/// Bytes of a quantized MEASUREMENTS message besides its group stream: the header, t_k and the
+/// group count (protocol/README.md).
+inline constexpr std::size_t kMeasurementsFixedBytes = kHeaderBytes + 10;
+
+/// Bits of one group of `members` (>= 1) members in the group stream: 3 l_n + gamma(members) +
+/// members (l_z + 3 l_p), gamma(n) = 2 floor(log2 n) + 1.
+std::size_t group_bits(std::size_t members, const QuantizerParams& params);
+
 /// Exact bit count of a quantized MEASUREMENTS body's bit-packed group stream before padding:
 /// sum over groups of 3 l_n + gamma(count) + count (l_z + 3 l_p), gamma(n) = 2 floor(log2 n) + 1.
 std::size_t quantized_stream_bits(const Measurements& measurements, const QuantizerParams& params);
