@@ -20,6 +20,9 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
+local kProtocolVersion = 2
+local kMaxMotionSamples = 16
+local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
 local kMaxGammaZeros = 20
 local kLinkHeaderBytes = 8
@@ -68,6 +71,14 @@ local F = {
   t_x = ProtoField.double("qlio.pose.t_x", "t_x [m]"),
   t_y = ProtoField.double("qlio.pose.t_y", "t_y [m]"),
   t_z = ProtoField.double("qlio.pose.t_z", "t_z [m]"),
+  motion_count = ProtoField.uint8("qlio.motion.count", "Motion sample count M"),
+  motion_before_us = ProtoField.uint32("qlio.motion.before_us", "Before t_k [us]"),
+  motion_rx = ProtoField.float("qlio.motion.r_x", "rotation vector x [rad]"),
+  motion_ry = ProtoField.float("qlio.motion.r_y", "rotation vector y [rad]"),
+  motion_rz = ProtoField.float("qlio.motion.r_z", "rotation vector z [rad]"),
+  motion_tx = ProtoField.float("qlio.motion.t_x", "translation x [m]"),
+  motion_ty = ProtoField.float("qlio.motion.t_y", "translation y [m]"),
+  motion_tz = ProtoField.float("qlio.motion.t_z", "translation z [m]"),
   meas_encoding = ProtoField.uint8("qlio.meas.encoding", "Encoding used", base.DEC, encodings),
   meas_params_frame = ProtoField.framenum("qlio.meas.params_frame", "Parameters from HANDSHAKE in"),
   group_count = ProtoField.uint16("qlio.meas.group_count", "Group count G"),
@@ -283,7 +294,30 @@ local function dissect_pose_response(tvb, _, tree, offset)
   tree:add(F.t_prev, tvb(offset + 8, 8))
   offset = add_pose(tvb, tree, offset + 16, "T_prev_k")
   if offset == nil then return nil end
-  return add_pose(tvb, tree, offset, "T_world_body_prev")
+  offset = add_pose(tvb, tree, offset, "T_world_body_prev")
+  if offset == nil or not have(tvb, tree, offset, 1, "POSE_RESPONSE motion count") then
+    return nil
+  end
+  local count = tvb(offset, 1):uint()
+  tree:add(F.motion_count, tvb(offset, 1))
+  offset = offset + 1
+  if count > kMaxMotionSamples then
+    tree:add_proto_expert_info(E.invalid, string.format("%d motion samples exceed %d", count,
+                                                        kMaxMotionSamples))
+    return nil
+  end
+  local fields = { F.motion_rx, F.motion_ry, F.motion_rz, F.motion_tx, F.motion_ty, F.motion_tz }
+  for i = 0, count - 1 do
+    if not have(tvb, tree, offset, kMotionSampleBytes, string.format("motion sample %d", i)) then
+      return nil
+    end
+    local sample = tree:add(tvb(offset, kMotionSampleBytes), string.format(
+      "Motion sample %d: %d us before t_k", i, tvb(offset, 4):uint()))
+    sample:add(F.motion_before_us, tvb(offset, 4))
+    for k, field in ipairs(fields) do sample:add(field, tvb(offset + 4 * k, 4)) end
+    offset = offset + kMotionSampleBytes
+  end
+  return offset
 end
 
 local function dissect_state_update(tvb, _, tree, offset)
@@ -431,7 +465,7 @@ function qlio.dissector(tvb, pinfo, tree)
   local name = message_types[msg_type] or string.format("type %d", msg_type)
   root:append_text(string.format(", %s, seq %d, scan %d", name, tvb(2, 2):uint(), tvb(4, 4):uint()))
   pinfo.cols.info:set(string.format("%s seq=%d scan=%d", name, tvb(2, 2):uint(), tvb(4, 4):uint()))
-  if version ~= 1 then
+  if version ~= kProtocolVersion then
     root:add_proto_expert_info(E.invalid, string.format("unknown version %d", version))
     return tvb:len()
   end

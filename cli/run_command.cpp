@@ -290,6 +290,11 @@ void add_run_command(CLI::App& app) {
          "residuals stay those at the IMU prior; 0 = the paper's single association; default: "
          "the profile's refine_iterations)")
       ->check(CLI::Range(0, 20));
+  cmd->add_option("--motion-samples", opts->motion_samples,
+                  "qlio/rqrs: IMU poses inside each sweep that the host sends with POSE_RESPONSE "
+                  "for undistortion (0 = the paper's constant-velocity interpolation; default: the "
+                  "profile's motion_samples)")
+      ->check(CLI::Range(0, 16));
   cmd->add_option("--max-bytes", opts->max_message_bytes,
                   "qlio: cap on each MEASUREMENTS message [bytes], kept by choosing the "
                   "measurements that tell most about the pose (0 = no cap; default: the profile's "

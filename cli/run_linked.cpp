@@ -34,6 +34,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   c.update.newton_steps = o.newton_steps;
   c.refine = profile.refine;
   c.budget = profile.budget;
+  c.motion_samples = o.motion_samples >= 0 ? o.motion_samples : profile.motion_samples;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
   c.host_point_var_m2 = profile.host_point_var_m2;
@@ -120,7 +121,8 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"newton_steps", o.newton_steps},
         {"refine_iterations", run.config().refine.iterations},
         {"host_point_var_m2", run.config().host_point_var_m2},
-        {"max_message_bytes", run.config().budget.max_message_bytes}}},
+        {"max_message_bytes", run.config().budget.max_message_bytes},
+        {"motion_samples", run.config().motion_samples}}},
       {"scans", result.estimate.size()},
       {"scans_dropped", run.scans_dropped()},
       {"rejected_messages", run.rejected_messages()},

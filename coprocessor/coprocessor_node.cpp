@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "common/geometry.hpp"
 #include "coprocessor/undistort.hpp"
 #include "coprocessor/voxel_downsample.hpp"
 #include "protocol/codec.hpp"
@@ -13,12 +14,19 @@
 namespace qlio::coprocessor {
 namespace {
 
-/// The intra-scan motion from dT_k alone: identity at t_k, T_prev_k^-1 at t_{k-1}, interpolated
-/// (and extrapolated) at constant velocity in between.
+/// The intra-scan motion of a POSE_RESPONSE: T_prev_k^-1 at t_{k-1}, the host's IMU motion
+/// samples, identity at t_k; interpolated between them (and extrapolated before t_{k-1}). Without
+/// samples this is the paper's constant-velocity interpolation of dT_k.
 IntraScanMotion motion_from_pose_response(const protocol::PoseResponse& pose) {
   IntraScanMotion motion;
   const double dt_s = pose.t_prev.sec_since(pose.t_k);
   if (dt_s < 0.0) motion.push_back({dt_s, pose.T_prev_k.inverse()});
+  for (const protocol::MotionSample& s : pose.motion) {
+    Eigen::Isometry3d T_end_body = Eigen::Isometry3d::Identity();
+    T_end_body.linear() = common::so3_exp(s.rotation_rad.cast<double>());
+    T_end_body.translation() = s.translation_m.cast<double>();
+    motion.push_back({-1e-6 * s.before_us, T_end_body});
+  }
   motion.push_back({0.0, Eigen::Isometry3d::Identity()});
   return motion;
 }

@@ -126,6 +126,7 @@ pipeline::LinkedRunConfig daemon_run_config(const pipeline::LioProfile& profile,
   c.resample = profile.resample;
   c.refine = profile.refine;
   c.budget = profile.budget;
+  c.motion_samples = profile.motion_samples;
   c.host_point_var_m2 = profile.host_point_var_m2;
   return c;
 }

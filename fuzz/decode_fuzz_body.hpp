@@ -95,6 +95,7 @@ inline std::vector<std::vector<uint8_t>> seed_messages() {
   response.T_world_body_prev.linear() =
       Eigen::AngleAxisd(2.5, Eigen::Vector3d(0, 0, 1)).toRotationMatrix();
   response.T_world_body_prev.translation() = Eigen::Vector3d(10, 20, -3);
+  response.motion = {{50'000, {0.01f, 0.02f, -0.03f}, {-0.4f, 0.05f, 0.f}}};
   add(response, all[0], 3);
   StateUpdate update;
   update.t_k = common::Stamp{2'000'000'000};

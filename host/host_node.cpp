@@ -5,6 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "common/geometry.hpp"
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
 
@@ -41,6 +42,33 @@ HostNode::HostNode(const HostNodeConfig& config, Clock clock)
         fmt::format("HostNodeConfig.measurement_timeout_s = {}: must be a finite number > 0 [s]",
                     config.measurement_timeout_s));
   }
+  if (config.motion_samples < 0 ||
+      config.motion_samples > static_cast<int>(protocol::kMaxMotionSamples)) {
+    throw std::invalid_argument(
+        fmt::format("HostNodeConfig.motion_samples = {}: must be in [0, {}]", config.motion_samples,
+                    protocol::kMaxMotionSamples));
+  }
+}
+
+std::vector<protocol::MotionSample> HostNode::motion_samples(
+    const protocol::PoseResponse& response, const Eigen::Isometry3d& T_world_body_k) const {
+  std::vector<protocol::MotionSample> samples;
+  const int64_t span_us = (response.t_k.ns - response.t_prev.ns) / 1000;
+  const int n = config_.motion_samples;
+  if (span_us <= n) return samples;  // no room for n distinct whole-microsecond offsets
+  const Eigen::Isometry3d T_k_world = T_world_body_k.inverse();
+  for (int j = n; j >= 1; --j) {  // oldest first
+    protocol::MotionSample s;
+    s.before_us = static_cast<uint32_t>(span_us * j / (n + 1));
+    const auto T_world_body =
+        filter_.history().pose_at(common::Stamp{response.t_k.ns - int64_t{s.before_us} * 1000});
+    if (!T_world_body) continue;
+    const Eigen::Isometry3d T_k_body = T_k_world * *T_world_body;
+    s.rotation_rad = common::so3_log(T_k_body.linear()).cast<float>();
+    s.translation_m = T_k_body.translation().cast<float>();
+    samples.push_back(s);
+  }
+  return samples;
 }
 
 Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
@@ -107,6 +135,7 @@ std::vector<Bytes> HostNode::answer_ready() {
       response.t_prev = request.t_k;
       response.T_world_body_prev = T_world_body_k;
     }
+    response.motion = motion_samples(response, T_world_body_k);
     out.push_back(encode(response, request.scan_id));
     awaiting_ = request;
     awaiting_->T_world_body_prior = T_world_body_k;

@@ -29,6 +29,10 @@ struct HostNodeConfig {
   /// [s]. Below the filter's re-propagation window (1 s, HostFilter max_delay_s), beyond which
   /// the update could not be applied anyway. Must be > 0.
   double measurement_timeout_s = 0.5;
+  /// IMU motion samples per POSE_RESPONSE, evenly spaced inside (t_prev, t_k), at most
+  /// protocol::kMaxMotionSamples; 0: none (the co-processor interpolates dT_k at constant
+  /// velocity, as in the paper).
+  int motion_samples = 0;
 };
 
 /// What happened to one scan on the host.
@@ -89,6 +93,10 @@ class HostNode {
 
   Bytes encode(protocol::Body body, uint32_t scan_id);
   std::vector<Bytes> answer_ready();
+  /// config_.motion_samples poses from the pose database, evenly spaced inside the response's
+  /// (t_prev, t_k), relative to the prior T_world_body_k; fewer when the database lacks them.
+  std::vector<protocol::MotionSample> motion_samples(const protocol::PoseResponse& response,
+                                                     const Eigen::Isometry3d& T_world_body_k) const;
   Bytes apply_measurements(const protocol::Message& message, std::size_t bytes, double decode_s);
   void reject(std::string error);
   /// Whether the measurement deadline of a scan ending at t_k has passed (live IMU stamp).

@@ -88,6 +88,7 @@ host::HostNodeConfig host_node_config(const LinkedRunConfig& c) {
   host.update.sigma2_m2 =
       c.host_point_var_m2 > 0.0 ? c.host_point_var_m2 : c.lio.laser_point_var_m2;
   host.T_body_lidar = c.lio.T_body_lidar;
+  host.motion_samples = c.motion_samples;
   return host;
 }
 

@@ -39,7 +39,8 @@ struct LinkedRunConfig {
   coprocessor::RqResampleConfig resample;
   coprocessor::AssociationRefineConfig refine;  ///< co-processor re-association (split modes)
   coprocessor::BudgetSelectConfig budget;       ///< MEASUREMENTS byte cap (qlio mode)
-  double host_point_var_m2 = 0.0;               ///< split host's point variance [m^2]; 0: lio's
+  int motion_samples = 0;          ///< host's IMU motion samples per POSE_RESPONSE (split modes)
+  double host_point_var_m2 = 0.0;  ///< split host's point variance [m^2]; 0: lio's
   host::QuantizedUpdateConfig update;
   protocol::ScanCodecConfig scan_codec;  ///< codec options (the codec follows the mode)
   sim_link::LinkConfig link;

@@ -124,7 +124,7 @@ void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& prof
   auto& rs = profile.resample;
   read_section(root, source, "qlio",
                {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "rq_mode", "ds0_m", "alpha", "seed",
-                "refine_iterations", "host_point_var_m2", "max_message_bytes"},
+                "refine_iterations", "host_point_var_m2", "max_message_bytes", "motion_samples"},
                [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
                  if (key == "l_p") q.l_p = positive_int(s, key, n, 16);
                  if (key == "l_n") q.l_n = positive_int(s, key, n, 8);
@@ -154,6 +154,13 @@ void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& prof
                      s.fail(key, "must be 0 (no cap) or in [64, 65535]");
                    }
                    profile.budget.max_message_bytes = static_cast<std::size_t>(bytes);
+                 }
+                 if (key == "motion_samples") {
+                   profile.motion_samples = s.scalar<int>(key, n);
+                   if (profile.motion_samples < 0 ||
+                       profile.motion_samples > static_cast<int>(protocol::kMaxMotionSamples)) {
+                     s.fail(key, fmt::format("must be in [0, {}]", protocol::kMaxMotionSamples));
+                   }
                  }
                  if (key == "host_point_var_m2") {
                    profile.host_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);

@@ -5,6 +5,7 @@
 #include <bit>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <sstream>
 #include <stdexcept>
 #include <string_view>
@@ -17,6 +18,31 @@
 namespace qlio::protocol {
 
 namespace {
+
+/// Why a POSE_RESPONSE's motion samples are invalid (empty when they are valid): at most
+/// kMaxMotionSamples, strictly inside (t_prev, t_k) and sorted by time, finite, rotations of at
+/// most pi. The encoder and the decoder both apply it.
+std::string motion_error(const PoseResponse& b) {
+  if (b.motion.size() > kMaxMotionSamples) {
+    return std::to_string(b.motion.size()) + " motion samples exceed " +
+           std::to_string(kMaxMotionSamples);
+  }
+  const int64_t span_ns = b.t_k.ns - b.t_prev.ns;
+  for (std::size_t i = 0; i < b.motion.size(); ++i) {
+    const MotionSample& s = b.motion[i];
+    const std::string name = "motion sample " + std::to_string(i);
+    if (s.before_us == 0 || int64_t{s.before_us} * 1000 >= span_ns) {
+      return name + " is not inside (t_prev, t_k)";
+    }
+    if (i > 0 && s.before_us >= b.motion[i - 1].before_us) return name + " is out of time order";
+    if (!s.rotation_rad.allFinite() || !s.translation_m.allFinite()) {
+      return name + " has a non-finite value";
+    }
+    if (!(s.rotation_rad.cast<double>().norm() <= std::numbers::pi))
+      return name + " rotates by more than pi";
+  }
+  return {};
+}
 
 // ---------------------------------------------------------------------------------------------
 // Encoding
@@ -39,6 +65,16 @@ void write_pose(BitWriter& w, const Eigen::Isometry3d& T, std::string_view type,
   w.write_f64(q.y());
   w.write_f64(q.z());
   for (int i = 0; i < 3; ++i) w.write_f64(T.translation()[i]);
+}
+
+void write_motion(BitWriter& w, const PoseResponse& b) {
+  if (const std::string error = motion_error(b); !error.empty()) reject("POSE_RESPONSE", error);
+  w.write_u8(static_cast<uint8_t>(b.motion.size()));
+  for (const MotionSample& s : b.motion) {
+    w.write_u32(s.before_us);
+    for (int i = 0; i < 3; ++i) w.write_f32(s.rotation_rad[i]);
+    for (int i = 0; i < 3; ++i) w.write_f32(s.translation_m[i]);
+  }
 }
 
 // The grouped stream Z^q of paper eq. (compressed_stragy): per rQ bucket its key b(n^q_k), then
@@ -120,6 +156,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           w.write_i64(b.t_prev.ns);
           write_pose(w, b.T_prev_k, "POSE_RESPONSE", "T_prev_k");
           write_pose(w, b.T_world_body_prev, "POSE_RESPONSE", "T_world_body_prev");
+          write_motion(w, b);
         } else if constexpr (std::is_same_v<T, Measurements>) {
           try {
             validate(params);
@@ -213,6 +250,29 @@ bool read_pose(BodyReader& r, Eigen::Isometry3d& T, const std::string& name) {
   T = Eigen::Isometry3d::Identity();
   T.linear() = q.normalized().toRotationMatrix();
   T.translation() = Eigen::Vector3d(v[4], v[5], v[6]);
+  return true;
+}
+
+bool read_motion(BodyReader& r, PoseResponse& b) {
+  uint8_t count = 0;
+  if (!r.u8(count, "motion count")) return false;
+  if (count > kMaxMotionSamples) {
+    return r.fail(std::to_string(count) + " motion samples exceed " +
+                  std::to_string(kMaxMotionSamples));
+  }
+  b.motion.resize(count);  // bounded by kMaxMotionSamples, not by the input
+  for (uint8_t i = 0; i < count; ++i) {
+    MotionSample& s = b.motion[i];
+    const std::string name = "motion sample " + std::to_string(i);
+    if (!r.u32(s.before_us, name)) return false;
+    for (int k = 0; k < 3; ++k) {
+      if (!r.f32(s.rotation_rad[k], name)) return false;
+    }
+    for (int k = 0; k < 3; ++k) {
+      if (!r.f32(s.translation_m[k], name)) return false;
+    }
+  }
+  if (const std::string error = motion_error(b); !error.empty()) return r.fail(error);
   return true;
 }
 
@@ -365,10 +425,10 @@ std::optional<Body> read_body(BodyReader& r, MessageType type, const QuantizerPa
       PoseResponse b;
       if (!r.stamp(b.t_k, "t_k") || !r.stamp(b.t_prev, "t_prev") ||
           !read_pose(r, b.T_prev_k, "T_prev_k") ||
-          !read_pose(r, b.T_world_body_prev, "T_world_body_prev")) {
+          !read_pose(r, b.T_world_body_prev, "T_world_body_prev") || !read_motion(r, b)) {
         return std::nullopt;
       }
-      return Body{b};
+      return Body{std::move(b)};
     }
     case MessageType::kMeasurements: {
       try {
@@ -523,7 +583,7 @@ bool equivalent(const Message& a, const Message& b, double rotation_tol) {
         using T = std::decay_t<decltype(x)>;
         const T& y = std::get<T>(b.body);
         if constexpr (std::is_same_v<T, PoseResponse>) {
-          return x.t_k == y.t_k && x.t_prev == y.t_prev &&
+          return x.t_k == y.t_k && x.t_prev == y.t_prev && x.motion == y.motion &&
                  same_pose(x.T_prev_k, y.T_prev_k, rotation_tol) &&
                  same_pose(x.T_world_body_prev, y.T_world_body_prev, rotation_tol);
         } else if constexpr (std::is_same_v<T, StateUpdate>) {

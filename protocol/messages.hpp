@@ -1,6 +1,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -12,7 +13,7 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 1;
+inline constexpr uint8_t kProtocolVersion = 2;  ///< 2: POSE_RESPONSE carries intra-scan motion
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -72,14 +73,30 @@ struct PoseRequest {
   bool operator==(const PoseRequest&) const = default;
 };
 
+/// The most intra-scan motion samples one POSE_RESPONSE carries.
+inline constexpr std::size_t kMaxMotionSamples = 16;
+
+/// The body's pose at t = t_k - before_us inside (t_prev, t_k), relative to the body at t_k
+/// (p_body_k = R p_body_t + translation), by the host's IMU integration. f32 on the wire, so
+/// held as f32 here and a round trip is exact.
+struct MotionSample {
+  uint32_t before_us = 0;                                   ///< t_k - t [us], > 0
+  Eigen::Vector3f rotation_rad = Eigen::Vector3f::Zero();   ///< rotation vector of R
+  Eigen::Vector3f translation_m = Eigen::Vector3f::Zero();  ///< [m]
+  bool operator==(const MotionSample&) const = default;
+};
+
 /// Host -> co-processor: dT_k (body at t_k in the body frame at t_{k-1}) by IMU integration from
 /// the posterior at t_{k-1}, and that posterior T_world_body(t_{k-1}). For the first scan t_prev =
-/// t_k, dT_k is identity and T_world_body_prev is the pose at t_k.
+/// t_k, dT_k is identity and T_world_body_prev is the pose at t_k. `motion` (optional) samples the
+/// IMU-integrated motion inside the sweep, so that the co-processor undistorts with the IMU's
+/// motion; empty, it interpolates at constant velocity between t_prev and t_k (the paper's way).
 struct PoseResponse {
   common::Stamp t_k;
   common::Stamp t_prev;
   Eigen::Isometry3d T_prev_k = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d T_world_body_prev = Eigen::Isometry3d::Identity();
+  std::vector<MotionSample> motion;  ///< sorted by time: before_us strictly decreasing
 };
 
 /// One quantized measurement: residual code and the three point codes (LiDAR frame).

@@ -189,6 +189,7 @@ class CoprocessorRoom : public ::testing::Test {
     r.t_prev = kT1;
     r.T_prev_k = T_rel_;
     r.T_world_body_prev = Eigen::Translation3d(dp_world_) * T1_;
+    r.motion = motion2_;
     return r;
   }
 
@@ -270,6 +271,7 @@ class CoprocessorRoom : public ::testing::Test {
   Eigen::Isometry3d T1_, T_rel_;
   Eigen::Vector3d dp_world_;
   common::LidarScan scan1_, scan2_;
+  std::vector<protocol::MotionSample> motion2_;  ///< response2()'s motion samples
 };
 
 TEST_F(CoprocessorRoom, HandshakeCarriesTheConfiguredParameters) {
@@ -528,6 +530,51 @@ TEST_F(CoprocessorRoom, ResamplingKeepsASubsetOfEachBucket) {
       EXPECT_NE(std::find(pool.begin(), pool.end(), member), pool.end());
     }
   }
+}
+
+TEST_F(CoprocessorRoom, MotionSamplesUndistortASweepThatIsNotAtConstantVelocity) {
+  // Scan 2's sweep wobbles: on top of the constant-velocity motion, a rotation about the body's
+  // x axis by 0.02 sin(pi s) rad, s = 0 at the sweep start and 1 at its end, so dT_k is unchanged
+  // and the constant-velocity interpolation misses the wobble (0.02 rad mid-sweep, centimetres on
+  // the walls). With the true motion sampled at four times, the residuals are the posterior's
+  // error u . dp again, up to the piecewise-linear interpolation of the wobble (~1e-3 rad).
+  config_.quantizer.encoding = protocol::MeasurementEncoding::kFloat32;
+  config_.quantizer.r_thr_m = 0.5;  // keep the constant-velocity run's large residuals too
+  const double dt_s = kScanPeriod_ns * 1e-9;
+  const auto T_end_body = [&](double t_rel_end_s) {
+    const double s = (t_rel_end_s + dt_s) / dt_s;
+    return end_body(T_rel_, dt_s, t_rel_end_s) *
+           Eigen::Isometry3d(
+               Eigen::AngleAxisd(0.02 * std::sin(M_PI * s), Eigen::Vector3d::UnitX()));
+  };
+  const Eigen::Isometry3d T2 = T1_ * T_rel_;
+  scan2_ = make_scan(room_points(0.3, 0.1, 1.5, 2), kT2,
+                     [&](double t) { return T2 * T_end_body(t) * config_.T_body_lidar; });
+  const auto residual_errors = [&] {
+    Coprocessor node(config_);
+    const auto meas = std::get<protocol::Measurements>(run_two_scans(node).body);
+    std::vector<double> errors;
+    for (const protocol::FloatMeasurement& f : meas.floats) {
+      const int axis = wall_distance(T2 * config_.T_body_lidar * f.p_lidar.cast<double>()).second;
+      errors.push_back(std::abs(f.residual_m - wall_normal(axis).dot(dp_world_)));
+    }
+    std::sort(errors.begin(), errors.end());
+    return errors;
+  };
+  const std::vector<double> constant_velocity = residual_errors();
+  for (const uint32_t before_us : {80'000u, 60'000u, 40'000u, 20'000u}) {
+    const Eigen::Isometry3d T = T_end_body(-1e-6 * before_us);
+    motion2_.push_back(
+        {before_us, common::so3_log(T.linear()).cast<float>(), T.translation().cast<float>()});
+  }
+  const std::vector<double> sampled = residual_errors();
+  ASSERT_GT(constant_velocity.size(), 1000u);
+  ASSERT_GT(sampled.size(), 1000u);
+  const auto percentile = [](const std::vector<double>& e, double q) {
+    return e[static_cast<std::size_t>(q * (e.size() - 1))];
+  };
+  EXPECT_LT(percentile(sampled, 0.95), 0.004);
+  EXPECT_GT(percentile(constant_velocity, 0.5), 0.01) << "the wobble is visible without samples";
 }
 
 TEST_F(CoprocessorRoom, Float32MeasurementsCarryTheMatches) {

@@ -349,6 +349,57 @@ TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {
             1e-9);
 }
 
+TEST_F(HostNodeFlow, MotionSamplesAreTheImuPosesInsideTheSweepRelativeToThePrior) {
+  config_.motion_samples = 17;
+  EXPECT_THROW(HostNode{config_}, std::invalid_argument) << "at most kMaxMotionSamples";
+  config_.motion_samples = 4;
+  HostNode node(config_);
+  node.on_message(handshake());
+  ASSERT_EQ(feed(node, 0, 100).size(), 1u);
+  const Stamp t1 = imu_stamp(120).plus_ns(1'000'000), t2 = imu_stamp(160);
+  node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
+  std::vector<Bytes> out = feed(node, 101, 121);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_TRUE(std::get<protocol::PoseResponse>(decoded(out[0], params_).body).motion.empty())
+      << "the first scan has no sweep start";
+  node.on_message(coprocessor_message(protocol::PoseRequest{t2}, 2, params_));
+  feed(node, 122, 170);
+  const protocol::Measurements meas1 = measurements(t1);
+  out = node.on_message(coprocessor_message(meas1, 1, params_));
+  ASSERT_EQ(out.size(), 2u);
+  const auto response2 = std::get<protocol::PoseResponse>(decoded(out[1], params_).body);
+  ASSERT_EQ(response2.t_prev, t1);
+  ASSERT_EQ(response2.motion.size(), 4u);
+  const Eigen::Isometry3d T_world_body_k = response2.T_world_body_prev * response2.T_prev_k;
+
+  // The oracle: an estimator fed the same samples, updated at t1, stopped at each sample's time.
+  const auto pose_at = [&](Stamp t) {
+    Estimator e(config_.estimator);
+    for (int i = 0; i <= 120; ++i) e.add_imu(imu_sample(i));
+    e.propagate_to(t1, imu_sample(121));
+    e.apply_update([&](Belief& belief) {
+      return quantized_update(belief, dequantize_measurements(meas1, params_, body_lidar()),
+                              config_.update);
+    });
+    int i = 121;
+    for (; imu_stamp(i) <= t; ++i) e.add_imu(imu_sample(i));
+    e.propagate_to(t, imu_sample(i));
+    return e.belief().x.T_world_body();
+  };
+  const int64_t span_us = (t2.ns - t1.ns) / 1000;
+  for (int j = 0; j < 4; ++j) {
+    const protocol::MotionSample& s = response2.motion[j];
+    EXPECT_EQ(s.before_us, static_cast<uint32_t>(span_us * (4 - j) / 5)) << "evenly spaced";
+    const Eigen::Isometry3d T_k_body =
+        T_world_body_k.inverse() * pose_at(t2.plus_ns(-int64_t{s.before_us} * 1000));
+    EXPECT_LT((s.rotation_rad.cast<double>() - common::so3_log(T_k_body.linear())).norm(), 1e-6)
+        << j;
+    EXPECT_LT((s.translation_m.cast<double>() - T_k_body.translation()).norm(), 1e-6) << j;
+    // It turned at about 0.37 rad/s, so the samples are not the identity.
+    EXPECT_NEAR(s.rotation_rad.norm(), 0.374 * 1e-6 * s.before_us, 2e-3) << j;
+  }
+}
+
 TEST_F(HostNodeFlow, ARequestOlderThanTheLastUpdateIsAnsweredAndItsMeasurementsRefused) {
   HostNode node(config_);
   node.on_message(handshake());

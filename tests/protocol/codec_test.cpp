@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x01, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v1, MEASUREMENTS, seq, scan 7
+    0x02, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v2, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x01, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x02, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -82,7 +82,7 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   p.mode = RqMode::kResidualVector;
   p.encoding = MeasurementEncoding::kFloat32;
   const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
-  EXPECT_EQ(bytes, (Bytes{0x01, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+  EXPECT_EQ(bytes, (Bytes{0x02, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
                           0x0C, 0x03, 0x02,                                // l_p l_n l_z
                           0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
                           0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
@@ -111,6 +111,8 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   response.t_prev = common::Stamp{1'900'000'000};
   response.T_prev_k = pose(0.1, {1, 2, 3}, {0.5, -0.25, 0.125});
   response.T_world_body_prev = pose(3.0, {0, -1, 0.2}, {10, 20, -3});  // w < 0 case
+  response.motion = {{75'000, {0.01f, -0.02f, 0.003f}, {-0.9f, 0.01f, 0.f}},
+                     {25'000, {0.001f, 0.f, -1e-4f}, {-0.3f, 0.f, 1e-3f}}};
   StateUpdate update{common::Stamp{5}, pose(-2.0, {1, 0, 0}, {1e5, -1e-7, 0})};
   ScanData scan{common::Stamp{100}, common::Stamp{200}, ScanCodec::kDraco, {9, 8, 7}};
   Measurements floats;
@@ -128,7 +130,8 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   const Case cases[] = {
       {make(Handshake{tiny_params()}), {}, 8 + 3 + 16 + 2},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
-      {make(response), {}, 8 + 16 + 2 * 56},
+      {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28},
+      {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1},
       {make(tiny_measurements()), tiny_params(), 26},
       {make(floats), float_params, 8 + 12 + 2 * 28},
       {make(Measurements{common::Stamp{3}, {}, {}}), {}, 8 + 10},
@@ -151,6 +154,7 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   EXPECT_EQ(got.t_prev, response.t_prev);
   expect_same_pose(response.T_prev_k, got.T_prev_k);
   expect_same_pose(response.T_world_body_prev, got.T_world_body_prev);
+  EXPECT_EQ(got.motion, response.motion);  // f32 both ways: exact
   // the quaternion goes out with w >= 0
   BitReader r(std::span<const uint8_t>(bytes).subspan(24 + 56));
   EXPECT_GE(*r.read_f64(), 0.0);
@@ -161,10 +165,14 @@ TEST(Codec, EveryTruncationAndEveryAppendedByteIsRejected) {
   float_params.encoding = MeasurementEncoding::kFloat32;
   Measurements floats;
   floats.floats.push_back({});
+  PoseResponse with_motion;
+  with_motion.t_k = common::Stamp{100'000'000};
+  with_motion.motion = {{60'000, {0.1f, 0.f, 0.f}, {1.f, 2.f, 3.f}}};
   const std::pair<Message, QuantizerParams> cases[] = {
       {make(Handshake{}), {}},
       {make(PoseRequest{common::Stamp{1}}), {}},
       {make(PoseResponse{}), {}},
+      {make(with_motion), {}},
       {make(tiny_measurements()), tiny_params()},
       {make(Measurements{}), {}},
       {make(floats), float_params},
@@ -205,8 +213,10 @@ TEST(Codec, TruncationErrorsNameTheField) {
 
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
-  bytes[0] = 2;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 1)");
+  bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 2)");
+  bytes[0] = 3;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 2)");
   for (uint8_t type : {0, 8, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;
@@ -312,6 +322,45 @@ TEST(Codec, RejectsNonFiniteFloatsAndBadQuaternions) {
   EXPECT_EQ(decode_error(s, {}), "STATE_UPDATE: T_world_body has a non-finite value");
 }
 
+TEST(Codec, RejectsMotionSamplesOutsideTheSweepOutOfOrderOrNotFinite) {
+  PoseResponse response;
+  response.t_k = common::Stamp{1'000'000'000};
+  response.t_prev = common::Stamp{900'000'000};  // a 100 ms sweep
+  response.motion = {{80'000, {0.01f, 0.f, 0.f}, {0.5f, 0.f, 0.f}},
+                     {40'000, {0.005f, 0.f, 0.f}, {0.2f, 0.f, 0.f}}};
+  const Bytes good = encode(make(response), {});
+  ASSERT_TRUE(decode(good, {}));
+  constexpr std::size_t kFirst = 8 + 16 + 2 * 56 + 1;  // sample 0's before_us
+  const auto with_u32 = [&](std::size_t offset, uint32_t v) {
+    Bytes b = good;
+    for (int i = 0; i < 4; ++i) b[offset + i] = static_cast<uint8_t>(v >> (24 - 8 * i));
+    return b;
+  };
+  EXPECT_EQ(decode_error(with_u32(kFirst, 100'000), {}),
+            "POSE_RESPONSE: motion sample 0 is not inside (t_prev, t_k)");
+  EXPECT_EQ(decode_error(with_u32(kFirst, 0), {}),
+            "POSE_RESPONSE: motion sample 0 is not inside (t_prev, t_k)");
+  EXPECT_EQ(decode_error(with_u32(kFirst + 28, 80'000), {}),
+            "POSE_RESPONSE: motion sample 1 is out of time order");
+  EXPECT_EQ(decode_error(with_u32(kFirst + 4, 0x7FC00000), {}),  // rotation x = NaN
+            "POSE_RESPONSE: motion sample 0 has a non-finite value");
+  EXPECT_EQ(decode_error(with_u32(kFirst + 4, 0x40800000), {}),  // rotation x = 4 rad
+            "POSE_RESPONSE: motion sample 0 rotates by more than pi");
+  Bytes many = good;
+  many[kFirst - 1] = 17;
+  EXPECT_EQ(decode_error(many, {}), "POSE_RESPONSE: 17 motion samples exceed 16");
+  // The encoder refuses what the decoder rejects.
+  PoseResponse bad = response;
+  std::swap(bad.motion[0], bad.motion[1]);
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+  bad = response;
+  bad.motion.assign(17, {});
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+  bad = PoseResponse{};  // t_prev = t_k: no room for a sample
+  bad.motion = {{1, {}, {}}};
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+}
+
 TEST(Codec, RejectsBadScanDataAndHandshake) {
   const Bytes scan = encode(make(ScanData{{}, {}, ScanCodec::kFloat32, {1, 2, 3}}), {});
   Bytes b = scan;
@@ -373,7 +422,7 @@ TEST(Codec, EncodeRejectsWhatTheDecoderWould) {
   wrong.header.type = MessageType::kPoseRequest;
   EXPECT_THROW(encode(wrong, p), std::invalid_argument);
   wrong = make(Heartbeat{});
-  wrong.header.version = 2;
+  wrong.header.version = 1;
   EXPECT_THROW(encode(wrong, p), std::invalid_argument);
   StateUpdate scaled;
   scaled.T_world_body.linear() *= 2.0;
