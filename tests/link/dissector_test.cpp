@@ -104,6 +104,8 @@ std::vector<Sent> conversation() {
   response.t_prev = common::Stamp::from_ns(kTkNs - 100'000'000);
   response.T_prev_k = yaw_pose(kYawRad, {0.5, -0.25, 0.125});
   response.T_world_body_prev = yaw_pose(0.0, {10.0, 20.0, -5.0});
+  response.motion = {{60'000, {0.f, 0.f, 0.25f}, {-0.5f, 0.f, 0.f}},
+                     {30'000, {0.f, 0.f, 0.125f}, {-0.25f, 0.f, 0.f}}};
   protocol::StateUpdate state;
   state.t_k = common::Stamp::from_ns(kTkNs);
   state.T_world_body = yaw_pose(-kYawRad, {1.5, 2.5, 3.5});
@@ -145,6 +147,10 @@ const std::vector<std::string> kFields = {
     "qlio.pose.t_x",
     "qlio.pose.t_y",
     "qlio.pose.t_z",
+    "qlio.motion.count",
+    "qlio.motion.before_us",
+    "qlio.motion.r_z",
+    "qlio.motion.t_x",
     "qlio.meas.group_count",
     "qlio.meas.group.key",
     "qlio.meas.group.members",
@@ -176,7 +182,7 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
                          "STATE_UPDATE", "HEARTBEAT",    "SCAN_DATA"};
   for (std::size_t i = 0; i < r.size(); ++i) {
     SCOPED_TRACE(names[i]);
-    EXPECT_EQ(r[i].at("qlio.version"), "1");
+    EXPECT_EQ(r[i].at("qlio.version"), std::to_string(protocol::kProtocolVersion));
     EXPECT_EQ(r[i].at("qlio.type"), types[i]);
     EXPECT_EQ(r[i].at("qlio.seq"), seqs[i]);
     EXPECT_EQ(r[i].at("qlio.scan_id"), scans[i]);
@@ -206,6 +212,10 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[2].at("qlio.pose.t_x"), "0.5,10");
   EXPECT_EQ(r[2].at("qlio.pose.t_y"), "-0.25,20");
   EXPECT_EQ(r[2].at("qlio.pose.t_z"), "0.125,-5");
+  EXPECT_EQ(r[2].at("qlio.motion.count"), "2");
+  EXPECT_EQ(r[2].at("qlio.motion.before_us"), "60000,30000");
+  EXPECT_EQ(r[2].at("qlio.motion.r_z"), "0.25,0.125");
+  EXPECT_EQ(r[2].at("qlio.motion.t_x"), "-0.5,-0.25");
   // MEASUREMENTS: decoded with the HANDSHAKE's widths (frame of the handshake named).
   EXPECT_EQ(r[3].at("qlio.t_k"), "1000");
   EXPECT_EQ(r[3].at("qlio.meas.group_count"), "2");

@@ -57,6 +57,8 @@ LinkedRunConfig livox_config(RunMode mode, const std::string& link) {
   c.lio = profile.central;
   c.quantizer = profile.quantizer;
   c.resample = profile.resample;
+  c.budget = profile.budget;
+  c.motion_samples = profile.motion_samples;
   c.link = sim_link::parse_link_spec(link);
   c.measured_compute = false;
   return c;
