@@ -16,28 +16,22 @@ namespace qlio::cli {
 namespace {
 
 pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::LioProfile& profile) {
-  pipeline::LinkedRunConfig c;
-  c.mode = pipeline::parse_run_mode(o.mode);
-  c.lio = profile.central;
-  c.quantizer = profile.quantizer;
+  pipeline::LinkedRunConfig c =
+      pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
   c.quantizer.l_p = o.l_p;
   c.quantizer.l_n = o.l_n;
   c.quantizer.l_z = o.l_z;
   if (o.r_thr_m > 0) c.quantizer.r_thr_m = o.r_thr_m;
   c.quantizer.mode =
       o.rq_mode == "residual" ? protocol::RqMode::kResidualVector : protocol::RqMode::kNormal;
-  c.resample = profile.resample;
   c.resample.enabled = o.resample;
   c.resample.seed = o.seed == 0 ? c.resample.seed : o.seed;
   c.update.method = o.estimator == "midpoint" ? host::QuantizedUpdateMethod::kMidpoint
                                               : host::QuantizedUpdateMethod::kQmap;
   c.update.newton_steps = o.newton_steps;
-  c.refine = profile.refine;
-  c.budget = profile.budget;
-  c.motion_samples = o.motion_samples >= 0 ? o.motion_samples : profile.motion_samples;
+  if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
-  c.host_point_var_m2 = profile.host_point_var_m2;
   try {
     c.link = sim_link::parse_link_spec(o.link.empty() ? "spi:10M" : o.link);
   } catch (const std::invalid_argument& e) {

@@ -67,9 +67,12 @@ std::vector<RqBucket> keep_within_budget(std::vector<RqBucket> buckets,
       config.quantizer.encoding != protocol::MeasurementEncoding::kQuantized) {
     return buckets;
   }
-  std::vector<Eigen::Matrix<double, 6, 1>> rows;
-  rows.reserve(rq.size());
-  for (const auto& m : rq) rows.push_back(pose_jacobian(m.normal_world, R_world_lidar * m.p_lidar));
+  std::vector<Eigen::Matrix<double, 6, 1>> rows(rq.size());  // filled for the candidates only
+  for (const auto& bucket : buckets) {
+    for (const uint32_t i : bucket.members) {
+      rows[i] = pose_jacobian(rq[i].normal_world, R_world_lidar * rq[i].p_lidar);
+    }
+  }
   return select_to_budget(buckets, rows, config.quantizer, config.budget);
 }
 

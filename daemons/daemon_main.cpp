@@ -115,20 +115,12 @@ std::unique_ptr<common::SensorSource> open_source(std::string_view spec,
 
 pipeline::LinkedRunConfig daemon_run_config(const pipeline::LioProfile& profile,
                                             std::string_view mode) {
-  pipeline::LinkedRunConfig c;
-  c.mode = pipeline::parse_run_mode(mode);
-  if (!pipeline::is_split(c.mode)) {
+  const pipeline::RunMode run_mode = pipeline::parse_run_mode(mode);
+  if (!pipeline::is_split(run_mode)) {
     throw common::InputError(
         fmt::format("--mode '{}': the daemons run the split modes only (qlio, rqrs)", mode));
   }
-  c.lio = profile.central;
-  c.quantizer = profile.quantizer;
-  c.resample = profile.resample;
-  c.refine = profile.refine;
-  c.budget = profile.budget;
-  c.motion_samples = profile.motion_samples;
-  c.host_point_var_m2 = profile.host_point_var_m2;
-  return c;
+  return pipeline::linked_run_config(profile, run_mode);
 }
 
 namespace {

@@ -58,6 +58,19 @@ RunMode parse_run_mode(std::string_view name) {
 
 bool is_split(RunMode mode) { return mode == RunMode::kQlio || mode == RunMode::kRqrs; }
 
+LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode) {
+  LinkedRunConfig c;
+  c.mode = mode;
+  c.lio = profile.central;
+  c.quantizer = profile.quantizer;
+  c.resample = profile.resample;
+  c.refine = profile.refine;
+  c.budget = profile.budget;
+  c.motion_samples = profile.motion_samples;
+  c.host_point_var_m2 = profile.host_point_var_m2;
+  return c;
+}
+
 coprocessor::CoprocessorConfig coprocessor_node_config(const LinkedRunConfig& c) {
   coprocessor::CoprocessorConfig cop;
   cop.mode =

@@ -12,6 +12,7 @@
 #include "host/host_node.hpp"
 #include "pipeline/central_host.hpp"
 #include "pipeline/central_odometry.hpp"
+#include "pipeline/lio_profile.hpp"
 #include "sim_link/link_config.hpp"
 #include "sim_link/virtual_link.hpp"
 
@@ -51,6 +52,12 @@ struct LinkedRunConfig {
 
 /// The co-processor's node configuration for a run (what LinkedRun and the real-time daemons
 /// build the node from).
+/// The run configuration a profile gives for `mode`: the central settings, the split's quantizer,
+/// resampling, re-association, byte cap, motion samples and host variance; the other fields keep
+/// their defaults (link ideal, estimator QMAP single pass). One place for `qlio run`, the daemons
+/// and the tests, so that a profile setting reaches all of them.
+LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode);
+
 coprocessor::CoprocessorConfig coprocessor_node_config(const LinkedRunConfig& config);
 /// The split host's node configuration for a run (qlio, rqrs modes).
 host::HostNodeConfig host_node_config(const LinkedRunConfig& config);

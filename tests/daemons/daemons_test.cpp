@@ -91,13 +91,7 @@ std::unique_ptr<dataset::BagSource> open_bag() {
 
 pipeline::LinkedRunConfig run_config() {
   const pipeline::LioProfile profile = pipeline::load_lio_profile("mcd-livox");
-  pipeline::LinkedRunConfig c;
-  c.mode = pipeline::RunMode::kQlio;
-  c.lio = profile.central;
-  c.quantizer = profile.quantizer;
-  c.resample = profile.resample;
-  c.refine = profile.refine;
-  c.host_point_var_m2 = profile.host_point_var_m2;
+  pipeline::LinkedRunConfig c = pipeline::linked_run_config(profile, pipeline::RunMode::kQlio);
   c.link = sim_link::parse_link_spec("uart:921600");
   c.measured_compute = false;
   return c;

@@ -52,13 +52,8 @@ const Sequence& sequence(const std::string& profile_name, const std::string& nam
 
 LinkedRunConfig livox_config(RunMode mode, const std::string& link) {
   const LioProfile profile = load_lio_profile("mcd-livox");
-  LinkedRunConfig c;
-  c.mode = mode;
-  c.lio = profile.central;
-  c.quantizer = profile.quantizer;
-  c.resample = profile.resample;
-  c.budget = profile.budget;
-  c.motion_samples = profile.motion_samples;
+  LinkedRunConfig c = linked_run_config(profile, mode);
+  c.refine = {};  // the paper's single association: these runs are about the link, not accuracy
   c.link = sim_link::parse_link_spec(link);
   c.measured_compute = false;
   return c;
