@@ -173,8 +173,13 @@ void LinkedRun::handle_delivery(const sim_link::Delivery& d) {
     lost_.push_back({h.type, h.scan_id});
     return;
   }
-  if (message.from == Side::kCoprocessor && carries_scan(h.type)) {
+  // A scan's timeline lives from its POSE_REQUEST until take_scans reports it. MEASUREMENTS
+  // that arrive after that (the host had timed the scan out, and the co-processor abandoned it)
+  // are counted in the totals only, not made into a second scan.
+  if (message.from == Side::kCoprocessor && carries_scan(h.type) &&
+      timelines_.contains(h.scan_id)) {
     LinkedScan& scan = scans_[h.scan_id];
+    scan.scan_id = h.scan_id;
     scan.wire_bits = d.wire_bits;
     scan.frames = d.frames;
     scan.link_s = d.t_delivered_s - d.t_ready_s;

@@ -133,12 +133,14 @@ DirectSplit run_direct_split(const LinkedRunConfig& c, const Sequence& seq) {
   cop_config.quantizer = c.quantizer;
   cop_config.quantizer.encoding = protocol::MeasurementEncoding::kQuantized;
   cop_config.resample = c.resample;
+  cop_config.budget = c.budget;
   coprocessor::Coprocessor cop(cop_config);
   host::HostNodeConfig host_config;
   host_config.estimator = c.lio.estimator;
   host_config.update = c.update;
   host_config.update.sigma2_m2 = c.lio.laser_point_var_m2;
   host_config.T_body_lidar = c.lio.T_body_lidar;
+  host_config.motion_samples = c.motion_samples;
   host::HostNode host(host_config);
 
   DirectSplit out;
@@ -333,6 +335,30 @@ std::ostream& operator<<(std::ostream& os, const LossyLink& l) {
 
 class LinkedRunLoss : public ::testing::TestWithParam<LossyLink> {};
 
+// A lost FF or FC holds the co-processor's next messages for N_Bs (1 s), longer than the host
+// waits for a scan's MEASUREMENTS (0.5 s): the scans behind it time out at the host, and their
+// MEASUREMENTS arrive after the co-processor gave them up. Each is still reported once, with its
+// id, and the run goes on to the end of the data. (This seed and loss rate lose an FF or FC.)
+TEST(LinkedRun, MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan) {
+  const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
+  LinkedRunConfig config = livox_config(RunMode::kQlio, "can:1M");
+  config.resample.alpha = 0.0;
+  config.budget.max_message_bytes = 1500;
+  config.motion_samples = 4;
+  config.link.impairments = sim_link::parse_impairment_spec("loss=0.002,seed=5");
+  ASSERT_EQ(config.link.isotp.n_bs_timeout_s, 1.0);
+  const LinkedResult r = run_linked(config, seq);
+  EXPECT_GE(r.rejected, 1) << "no MEASUREMENTS came after its scan was given up";
+  std::set<uint32_t> ids;
+  for (const LinkedScan& s : r.scans) {
+    EXPECT_NE(s.scan_id, 0u);
+    EXPECT_TRUE(ids.insert(s.scan_id).second) << "scan " << s.scan_id << " reported twice";
+    EXPECT_TRUE(s.fused || !s.abandoned.empty()) << "scan " << s.scan_id;
+  }
+  EXPECT_EQ(r.scans.size() + static_cast<std::size_t>(r.dropped), seq.scans);
+  EXPECT_TRUE(r.scans.back().fused) << "the run recovered";
+}
+
 // A lossy link (CAN frames lost on the bus model, UART frames lost or hit by bit errors, SPI
 // transfers lost or hit): every message the link lost costs exactly the scan it belonged to, and
 // nothing else. The oracle is the link's own record of what it lost: a lost POSE_REQUEST,
@@ -343,6 +369,10 @@ TEST_P(LinkedRunLoss, EveryLostMessageCostsExactlyItsScan) {
   const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
   LinkedRunConfig config = livox_config(RunMode::kQlio, GetParam().link);
   config.link.impairments = sim_link::parse_impairment_spec(GetParam().impair);
+  // The oracle holds while the sender's N_Bs wait after a lost FF or FC (tested in sim_link) is
+  // shorter than the host's measurement timeout (0.5 s): with ISO-TP's 1 s, the scans queued
+  // behind that wait time out too (LinkedRun.MeasurementsAfterTheirScanWasGivenUp...).
+  config.link.isotp.n_bs_timeout_s = 0.3;
   LinkedRun run(config, {});
   std::vector<LinkedScan> scans;
   for (const auto& event : seq.events) {
