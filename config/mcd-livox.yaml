@@ -49,9 +49,9 @@ qlio:
   r_thr_m: 0.1             # residual range |z| < r_thr (the authors' gate: 2 x thr)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
   ds0_m: 0.4               # rQ resampling base voxel ds_0
-  alpha: 1.2               # rQ resampling distance penalty (0 with the cap below is better, bench/README.md)
+  alpha: 0.0               # rQ resampling distance penalty (paper: 1.2); 0: the 2 ds_0 voxels are the candidates of the cap
   seed: 1                  # rQ resampling pick
-  max_message_bytes: 0     # MEASUREMENTS cap per scan, filled by D-optimal selection (0: no cap; 1500 measured best)
-  motion_samples: 0        # host IMU poses per POSE_RESPONSE for undistortion (0: constant velocity, the paper; 4 measured best)
+  max_message_bytes: 1500  # MEASUREMENTS cap per scan, filled by D-optimal selection (0: no cap)
+  motion_samples: 4        # host IMU poses per POSE_RESPONSE for undistortion (0: constant velocity, the paper)
   refine_iterations: 3     # co-processor re-association steps (0: the paper's single association)
   # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)
