@@ -27,11 +27,14 @@ std::string motion_error(const PoseResponse& b) {
     return std::to_string(b.motion.size()) + " motion samples exceed " +
            std::to_string(kMaxMotionSamples);
   }
-  const int64_t span_ns = b.t_k.ns - b.t_prev.ns;
+  // t_k - t_prev without overflow (the stamps are any i64 on the wire): 0 unless t_prev < t_k.
+  const uint64_t span_ns =
+      b.t_prev.ns < b.t_k.ns ? static_cast<uint64_t>(b.t_k.ns) - static_cast<uint64_t>(b.t_prev.ns)
+                             : 0;
   for (std::size_t i = 0; i < b.motion.size(); ++i) {
     const MotionSample& s = b.motion[i];
     const std::string name = "motion sample " + std::to_string(i);
-    if (s.before_us == 0 || int64_t{s.before_us} * 1000 >= span_ns) {
+    if (s.before_us == 0 || uint64_t{s.before_us} * 1000 >= span_ns) {
       return name + " is not inside (t_prev, t_k)";
     }
     if (i > 0 && s.before_us >= b.motion[i - 1].before_us) return name + " is out of time order";

@@ -346,6 +346,14 @@ TEST(Codec, RejectsMotionSamplesOutsideTheSweepOutOfOrderOrNotFinite) {
             "POSE_RESPONSE: motion sample 0 has a non-finite value");
   EXPECT_EQ(decode_error(with_u32(kFirst + 4, 0x40800000), {}),  // rotation x = 4 rad
             "POSE_RESPONSE: motion sample 0 rotates by more than pi");
+  // Extreme stamps: the sweep's span is taken without overflow (UBSan checks it).
+  Bytes wide = good;
+  wide[16] = 0x80;  // t_prev = INT64_MIN: a sweep of 9.2e18 ns holds the samples
+  for (int i = 17; i < 24; ++i) wide[i] = 0x00;
+  EXPECT_TRUE(decode(wide, {}));
+  wide[16] = 0x7F;  // t_prev = INT64_MAX > t_k: no sweep
+  for (int i = 17; i < 24; ++i) wide[i] = 0xFF;
+  EXPECT_EQ(decode_error(wide, {}), "POSE_RESPONSE: motion sample 0 is not inside (t_prev, t_k)");
   Bytes many = good;
   many[kFirst - 1] = 17;
   EXPECT_EQ(decode_error(many, {}), "POSE_RESPONSE: 17 motion samples exceed 16");
