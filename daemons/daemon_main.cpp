@@ -215,6 +215,7 @@ link::IsoTpConfig isotp_config(NodeRole role, bool fd) {
   c.tx_dl = fd ? 64 : 8;
   c.brs = fd;
   c.padding = 0xCC;
+  c.n_bs_timeout_s = sim_link::kQlioNBsTimeout_s;  // as the virtual-time link's
   return c;
 }
 

@@ -33,6 +33,13 @@ enum class Stuffing {
 /// the virtual-time link's (IsoTpConfig::tx_window_frames), one value for both clocks.
 inline constexpr std::size_t kCanTxWindowFrames = 32;
 
+/// N_Bs of the QLIO link's ISO-TP senders [s], the daemons' (daemons::isotp_config) and the
+/// virtual-time link's (IsoTpConfig::n_bs_timeout_s). Below ISO 15765-2's 1 s: after a lost FF or
+/// FC the sender holds its next message until N_Bs expires, and at 1 s that outlasts the host's
+/// 0.5 s measurement timeout, so every scan queued behind the wait would time out too (~10 at
+/// 10 Hz). An FC normally crosses within milliseconds of its FF.
+inline constexpr double kQlioNBsTimeout_s = 0.25;
+
 /// ISO 15765-2 transport parameters (normal addressing).
 struct IsoTpConfig {
   /// Link data length of the data frames: 8 on classic CAN; 8, 12, 16, 20, 24, 32, 48 or 64 on
@@ -58,7 +65,7 @@ struct IsoTpConfig {
   /// N_Bs: how long the sender waits for an FC after its FF (or a block's last CF) crossed, as
   /// link::IsoTpConfig::n_bs_timeout_s [s]. After a lost FF or FC the sender's next message
   /// starts only when it has expired.
-  double n_bs_timeout_s = 1.0;
+  double n_bs_timeout_s = kQlioNBsTimeout_s;
 };
 
 /// Periodic frames of another ECU on a CAN bus (background traffic): released at offset_s +

@@ -335,9 +335,10 @@ std::ostream& operator<<(std::ostream& os, const LossyLink& l) {
 
 class LinkedRunLoss : public ::testing::TestWithParam<LossyLink> {};
 
-// A lost FF or FC holds the co-processor's next messages for N_Bs (1 s), longer than the host
-// waits for a scan's MEASUREMENTS (0.5 s): the scans behind it time out at the host, and their
-// MEASUREMENTS arrive after the co-processor gave them up. Each is still reported once, with its
+// A lost FF or FC holds the co-processor's next messages for N_Bs; at ISO 15765-2's 1 s (not
+// the link's default) that outlasts the host's wait for a scan's MEASUREMENTS (0.5 s): the scans
+// behind it time out at the host, and their MEASUREMENTS arrive after the co-processor gave them
+// up. Each is still reported once, with its
 // id, and the run goes on to the end of the data. (This seed and loss rate lose an FF or FC.)
 TEST(LinkedRun, MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan) {
   const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
@@ -346,7 +347,7 @@ TEST(LinkedRun, MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan) {
   config.budget.max_message_bytes = 1500;
   config.motion_samples = 4;
   config.link.impairments = sim_link::parse_impairment_spec("loss=0.002,seed=5");
-  ASSERT_EQ(config.link.isotp.n_bs_timeout_s, 1.0);
+  config.link.isotp.n_bs_timeout_s = 1.0;  // ISO 15765-2's, above the host's timeout
   const LinkedResult r = run_linked(config, seq);
   EXPECT_GE(r.rejected, 1) << "no MEASUREMENTS came after its scan was given up";
   std::set<uint32_t> ids;
@@ -370,9 +371,10 @@ TEST_P(LinkedRunLoss, EveryLostMessageCostsExactlyItsScan) {
   LinkedRunConfig config = livox_config(RunMode::kQlio, GetParam().link);
   config.link.impairments = sim_link::parse_impairment_spec(GetParam().impair);
   // The oracle holds while the sender's N_Bs wait after a lost FF or FC (tested in sim_link) is
-  // shorter than the host's measurement timeout (0.5 s): with ISO-TP's 1 s, the scans queued
-  // behind that wait time out too (LinkedRun.MeasurementsAfterTheirScanWasGivenUp...).
-  config.link.isotp.n_bs_timeout_s = 0.3;
+  // shorter than the host's measurement timeout (0.5 s), as the link's default is: with
+  // ISO-TP's 1 s the scans queued behind that wait time out too
+  // (LinkedRun.MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan).
+  ASSERT_LT(config.link.isotp.n_bs_timeout_s, 0.5);
   LinkedRun run(config, {});
   std::vector<LinkedScan> scans;
   for (const auto& event : seq.events) {
