@@ -320,6 +320,9 @@ void add_run_command(CLI::App& app) {
       ->check(CLI::Range(0.5, 86400.0))
       ->capture_default_str();
   cmd->add_option("--seed", opts->seed, "sim: world and noise seed (0: the sequence's own)");
+  cmd->add_option("--noise-seed", opts->noise_seed,
+                  "sim: another realization of the sensor noise on the same world and route (0: "
+                  "the sequence's own)");
   cmd->add_option("--columns", opts->columns, "sim: OS1-128 columns (0: the profile's)")
       ->check(CLI::IsMember({0, 512, 1024, 2048}));
   cmd->add_flag("!--no-noise", opts->noise, "sim: exact IMU and ranges");

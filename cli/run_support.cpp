@@ -35,6 +35,7 @@ Input open_input(const RunOptions& o, const pipeline::LioProfile& profile) {
     }
     dataset::SimConfig c = dataset::sim_config_for(profile.dataset, arg);
     c.seed = o.seed;
+    c.noise_seed = o.noise_seed;
     c.duration_s = o.duration_s;
     if (o.columns > 0) c.ouster.columns = o.columns;
     c.noise = o.noise;

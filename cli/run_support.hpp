@@ -28,6 +28,7 @@ struct RunOptions {
   std::string out_dir = "qlio-run";
   double duration_s = 60.0;  ///< sim only
   uint64_t seed = 0;         ///< sim only
+  uint64_t noise_seed = 0;   ///< sim only: sensor noise realization (0: the sequence's own)
   int columns = 0;           ///< sim only; 0: the profile's
   bool noise = true;         ///< sim only
   std::string gt_path;       ///< bag only: TUM or MCD pose_inW.csv

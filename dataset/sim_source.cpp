@@ -53,11 +53,12 @@ SimSource::SimSource(const SimConfig& config) : config_(config) {
   seed_ = spec.seed;
   trajectory_ = std::make_unique<SimTrajectory>(spec, config_.duration_s);
   scene_ = std::make_unique<Scene>(generate_scene(*trajectory_, spec.seed, config_.scene));
-  lidar_ = make_lidar(config_, *scene_, *trajectory_, derive_seed(spec.seed, 3));
+  const uint64_t noise_seed = config_.noise_seed == 0 ? spec.seed : config_.noise_seed;
+  lidar_ = make_lidar(config_, *scene_, *trajectory_, derive_seed(noise_seed, 3));
   lidar_->set_night(spec.night);
   ImuConfig imu = config_.imu;
   imu.noise = imu.noise && config_.noise;
-  imu_ = std::make_unique<ImuSimulator>(*trajectory_, imu, derive_seed(spec.seed, 4));
+  imu_ = std::make_unique<ImuSimulator>(*trajectory_, imu, derive_seed(noise_seed, 4));
   scan_count_ = static_cast<int64_t>(std::floor(config_.duration_s / lidar_->period_s() + 1e-9));
   imu_count_ = static_cast<int64_t>(std::floor(config_.duration_s / imu_->period_s() + 1e-9)) + 1;
 }

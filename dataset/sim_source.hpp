@@ -17,6 +17,9 @@ namespace qlio::dataset {
 struct SimConfig {
   std::string sequence = "day02";
   uint64_t seed = 0;  ///< 0: the sequence's own seed
+  /// Sensor noise only (LiDAR ranges, IMU noise and biases): another realization of the same
+  /// world and route. 0: derived from `seed`, as the sequence records it.
+  uint64_t noise_seed = 0;
   common::LidarKind lidar = common::LidarKind::kOuster;
   double duration_s = 60.0;
   double start_time_s = 1644822000.0;  ///< sensor clock at t = 0 (ROS time)

@@ -259,5 +259,56 @@ TEST(SimSource, StreamsInTimeOrderAndIsDeterministic) {
   EXPECT_EQ(a.ground_truth_at_scans().size(), 10u);
 }
 
+TEST(SimSource, ANoiseSeedDrawsOtherNoiseOnTheSameWorldAndRoute) {
+  SimConfig config;
+  config.lidar = common::LidarKind::kLivox;
+  config.duration_s = 0.5;
+  SimSource own(config);
+  SimConfig same = config;
+  same.noise_seed = own.seed();  // the sequence's own seed, named explicitly
+  SimConfig other = config;
+  other.noise_seed = 7;
+  SimSource a(config), b(same), c(other);
+  double sum_d2 = 0.0;
+  int returns = 0, imus = 0, imus_differing = 0;
+  while (auto ea = a.next()) {
+    auto eb = b.next(), ec = c.next();
+    ASSERT_TRUE(eb && ec);
+    if (auto* sa = std::get_if<common::LidarScan>(&*ea)) {
+      const auto& sb = std::get<common::LidarScan>(*eb);
+      const auto& sc = std::get<common::LidarScan>(*ec);
+      ASSERT_EQ(sa->points, sb.points);
+      ASSERT_EQ(sa->points.size(), sc.points.size());
+      for (size_t i = 0; i < sa->points.size(); ++i) {
+        const auto& pa = sa->points[i];
+        const auto& pc = sc.points[i];
+        ASSERT_EQ(pa.offset_ns, pc.offset_ns);
+        if (pa.range_mm == 0 || pc.range_mm == 0) continue;
+        // Same beam (the scan pattern is not noise): only the range along it differs.
+        ASSERT_LT(pa.p_lidar.normalized().cross(pc.p_lidar.normalized()).norm(), 1e-5);
+        const double d = (pa.p_lidar.norm() - pc.p_lidar.norm());
+        sum_d2 += d * d;
+        ++returns;
+      }
+    } else {
+      const auto& ia = std::get<common::ImuSample>(*ea);
+      ASSERT_EQ(ia.acc_mps2, std::get<common::ImuSample>(*eb).acc_mps2);
+      ++imus;
+      if (ia.acc_mps2 != std::get<common::ImuSample>(*ec).acc_mps2) ++imus_differing;
+    }
+  }
+  ASSERT_GT(returns, 10000);
+  // Two independent N(0, sigma^2) range errors differ by sigma sqrt(2) RMS.
+  const double rms_m = std::sqrt(sum_d2 / returns);
+  EXPECT_NEAR(rms_m, std::sqrt(2.0) * config.livox.range_noise_m, 0.05 * rms_m);
+  EXPECT_EQ(imus_differing, imus);
+  // The route is the sequence's.
+  const auto truth_a = a.ground_truth_at_scans(), truth_c = c.ground_truth_at_scans();
+  ASSERT_EQ(truth_a.size(), truth_c.size());
+  for (size_t i = 0; i < truth_a.size(); ++i) {
+    EXPECT_TRUE(truth_a[i].T_world_body.isApprox(truth_c[i].T_world_body, 1e-12));
+  }
+}
+
 }  // namespace
 }  // namespace qlio::dataset
