@@ -20,7 +20,7 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
-local kProtocolVersion = 2
+local kProtocolVersion = 3
 local kMaxMotionSamples = 16
 local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
@@ -58,6 +58,7 @@ local F = {
   l_z = ProtoField.uint8("qlio.handshake.l_z", "l_z (bits per residual)"),
   r_max_m = ProtoField.double("qlio.handshake.r_max_m", "r_max [m]"),
   r_thr_m = ProtoField.double("qlio.handshake.r_thr_m", "r_thr [m]"),
+  r_gate_m = ProtoField.double("qlio.handshake.r_gate_m", "r_gate [m] (0: r_thr)"),
   mode = ProtoField.uint8("qlio.handshake.mode", "rQ mode", base.DEC, rq_modes),
   encoding = ProtoField.uint8("qlio.handshake.encoding", "Measurement encoding", base.DEC,
                               encodings),
@@ -260,16 +261,17 @@ end
 -- ---- Bodies ----
 
 local function dissect_handshake(tvb, pinfo, tree, offset)
-  if not have(tvb, tree, offset, 21, "HANDSHAKE") then return nil end
+  if not have(tvb, tree, offset, 29, "HANDSHAKE") then return nil end
   tree:add(F.l_p, tvb(offset, 1))
   tree:add(F.l_n, tvb(offset + 1, 1))
   tree:add(F.l_z, tvb(offset + 2, 1))
   tree:add(F.r_max_m, tvb(offset + 3, 8))
   tree:add(F.r_thr_m, tvb(offset + 11, 8))
-  tree:add(F.mode, tvb(offset + 19, 1))
-  tree:add(F.encoding, tvb(offset + 20, 1))
+  tree:add(F.r_gate_m, tvb(offset + 19, 8))
+  tree:add(F.mode, tvb(offset + 27, 1))
+  tree:add(F.encoding, tvb(offset + 28, 1))
   local params = { l_p = tvb(offset, 1):uint(), l_n = tvb(offset + 1, 1):uint(),
-                   l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 20, 1):uint() }
+                   l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 28, 1):uint() }
   local valid = params.l_p >= 1 and params.l_p <= 16 and params.l_n >= 1 and params.l_n <= 8 and
                 params.l_z >= 1 and params.l_z <= 8 and params.encoding <= 1
   if valid then
@@ -277,7 +279,7 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
   else
     tree:add_proto_expert_info(E.invalid, "HANDSHAKE parameters out of range")
   end
-  return offset + 21
+  return offset + 29
 end
 
 local function dissect_stamp_body(field, name)

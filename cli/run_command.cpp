@@ -269,7 +269,11 @@ void add_run_command(CLI::App& app) {
   cmd->add_option("--lz", opts->l_z, "qlio: bits per residual l_z")
       ->check(CLI::Range(1, 8))
       ->capture_default_str();
-  cmd->add_option("--rthr", opts->r_thr_m, "Residual range r_thr [m] (0: the profile's)")
+  cmd->add_option("--rthr", opts->r_thr_m, "Residual quantizer range r_thr [m] (0: the profile's)")
+      ->check(CLI::Range(0.0, 10.0));
+  cmd->add_option("--gate", opts->r_gate_m,
+                  "Residual gate r_gate [m]: beyond r_thr the end cells saturate up to it (0: the "
+                  "gate is r_thr, the paper; default: the profile's r_gate_m)")
       ->check(CLI::Range(0.0, 10.0));
   cmd->add_option("--rq-mode", opts->rq_mode,
                   "rQ vector: normal (unit normal + signed residual) or residual (n = z u)")

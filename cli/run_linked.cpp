@@ -22,6 +22,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   c.quantizer.l_n = o.l_n;
   c.quantizer.l_z = o.l_z;
   if (o.r_thr_m > 0) c.quantizer.r_thr_m = o.r_thr_m;
+  if (o.r_gate_m >= 0) c.quantizer.r_gate_m = o.r_gate_m;
   c.quantizer.mode =
       o.rq_mode == "residual" ? protocol::RqMode::kResidualVector : protocol::RqMode::kNormal;
   c.resample.enabled = o.resample;
@@ -109,6 +110,7 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"l_z", q.l_z},
         {"r_max_m", q.r_max_m},
         {"r_thr_m", q.r_thr_m},
+        {"r_gate_m", q.r_gate_m},
         {"rq_mode", o.rq_mode},
         {"resample", o.resample},
         {"estimator", o.estimator},

@@ -41,7 +41,8 @@ struct RunOptions {
   std::string impair = "none";  ///< sim_link::parse_impairment_spec (apply_impairments)
   std::string background = "none";  ///< CAN links: sim_link::parse_can_background_spec
   int l_p = 12, l_n = 3, l_z = 2;
-  double r_thr_m = 0.0;  ///< 0: the profile's
+  double r_thr_m = 0.0;    ///< 0: the profile's
+  double r_gate_m = -1.0;  ///< < 0: the profile's
   std::string rq_mode = "normal";
   bool resample = true;
   std::string estimator = "qmap";

@@ -51,7 +51,7 @@ RqMeasurement rq_measurement(const PlaneMatch& match, const protocol::Quantizer&
   if (mode == protocol::RqMode::kNormal) {
     m.key = quantizer.bucket_key(m.normal_world);
   } else {
-    m.key = quantizer.bucket_key(m.z_m * m.normal_world);
+    m.key = quantizer.bucket_key(quantizer.residual_in_range(m.z_m) * m.normal_world);
     if (m.z_m < 0.0) m.normal_world = -m.normal_world, m.z_m = -m.z_m;
   }
   return m;

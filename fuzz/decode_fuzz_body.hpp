@@ -24,13 +24,16 @@ inline std::vector<QuantizerParams> fuzz_params() {
   tiny.l_z = 1;
   tiny.r_thr_m = 0.05;
   tiny.mode = RqMode::kResidualVector;
+  QuantizerParams saturating;  // a gate beyond the quantizer's range
+  saturating.r_thr_m = 0.04;
+  saturating.r_gate_m = 0.1;
   QuantizerParams wide;
   wide.l_p = 16;
   wide.l_n = 8;
   wide.l_z = 8;
   QuantizerParams floats;
   floats.encoding = MeasurementEncoding::kFloat32;
-  return {defaults, tiny, wide, floats};
+  return {defaults, tiny, wide, floats, saturating};
 }
 
 /// The fuzz property for one input under one params: decode never crashes; a failure carries an
@@ -85,6 +88,7 @@ inline std::vector<std::vector<uint8_t>> seed_messages() {
   };
   QuantizerParams hs = all[1];
   add(Handshake{hs}, all[0], 1);
+  add(Handshake{all[4]}, all[0], 7);  // with a residual gate beyond r_thr
   add(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}, all[0], 2);
   PoseResponse response;
   response.t_k = common::Stamp{2'000'000'000};

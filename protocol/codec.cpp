@@ -150,6 +150,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           w.write_u8(static_cast<uint8_t>(b.params.l_z));
           w.write_f64(b.params.r_max_m);
           w.write_f64(b.params.r_thr_m);
+          w.write_f64(b.params.r_gate_m);
           w.write_u8(static_cast<uint8_t>(b.params.mode));
           w.write_u8(static_cast<uint8_t>(b.params.encoding));
         } else if constexpr (std::is_same_v<T, PoseRequest>) {
@@ -283,7 +284,8 @@ bool read_handshake(BodyReader& r, Handshake& out) {
   uint8_t l_p = 0, l_n = 0, l_z = 0, mode = 0, encoding = 0;
   QuantizerParams& p = out.params;
   if (!r.u8(l_p, "l_p") || !r.u8(l_n, "l_n") || !r.u8(l_z, "l_z") || !r.f64(p.r_max_m, "r_max_m") ||
-      !r.f64(p.r_thr_m, "r_thr_m") || !r.u8(mode, "mode") || !r.u8(encoding, "encoding")) {
+      !r.f64(p.r_thr_m, "r_thr_m") || !r.f64(p.r_gate_m, "r_gate_m") || !r.u8(mode, "mode") ||
+      !r.u8(encoding, "encoding")) {
     return false;
   }
   p.l_p = l_p;

@@ -13,7 +13,8 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 2;  ///< 2: POSE_RESPONSE carries intra-scan motion
+inline constexpr uint8_t kProtocolVersion = 3;  ///< 2: POSE_RESPONSE carries intra-scan motion;
+                                                ///< 3: HANDSHAKE carries the residual gate
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -45,7 +46,12 @@ struct QuantizerParams {
   int l_n = 3;             ///< bits per rQ-vector axis (the bucket key has 3 l_n bits)
   int l_z = 2;             ///< bits per residual
   double r_max_m = 200.0;  ///< point range (-r_max, r_max) [m]
-  double r_thr_m = 0.08;   ///< residual range: |z| < r_thr [m]
+  double r_thr_m = 0.08;   ///< residual quantizer range: |z| < r_thr [m]
+  /// Residual gate |z| < r_gate [m]; 0: r_thr (the paper: the gate is the quantizer's range).
+  /// r_gate > r_thr saturates the quantizer: residuals in [r_thr, r_gate) go into the end cells,
+  /// whose intervals then reach +-r_gate, so that r_thr can match the cell width to the residual
+  /// noise without the gate cutting the distribution's tails.
+  double r_gate_m = 0.0;
   RqMode mode = RqMode::kNormal;
   MeasurementEncoding encoding = MeasurementEncoding::kQuantized;
 

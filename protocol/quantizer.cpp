@@ -1,5 +1,6 @@
 #include "protocol/quantizer.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -61,6 +62,12 @@ void validate(const QuantizerParams& params) {
   check_bits("l_z", params.l_z, 1, 8);
   check_positive("r_max_m", params.r_max_m);
   check_positive("r_thr_m", params.r_thr_m);
+  if (params.r_gate_m != 0.0 &&
+      !(std::isfinite(params.r_gate_m) && params.r_gate_m >= params.r_thr_m)) {
+    throw std::invalid_argument("QuantizerParams.r_gate_m = " + std::to_string(params.r_gate_m) +
+                                " must be 0 (the gate is r_thr) or finite and >= r_thr_m = " +
+                                std::to_string(params.r_thr_m));
+  }
   if (params.mode != RqMode::kNormal && params.mode != RqMode::kResidualVector) {
     throw std::invalid_argument(
         "QuantizerParams.mode = " + std::to_string(static_cast<int>(params.mode)) +
@@ -96,9 +103,21 @@ Quantizer::Quantizer(const QuantizerParams& params)
       point_(-params.r_max_m, params.r_max_m, params.l_p),
       residual_(params.mode == RqMode::kNormal ? -params.r_thr_m : 0.0, params.r_thr_m, params.l_z),
       axis_(params.mode == RqMode::kNormal ? -1.0 : -params.r_thr_m,
-            params.mode == RqMode::kNormal ? 1.0 : params.r_thr_m, params.l_n) {}
+            params.mode == RqMode::kNormal ? 1.0 : params.r_thr_m, params.l_n),
+      gate_m_(params.r_gate_m > 0.0 ? params.r_gate_m : params.r_thr_m) {}
 
-bool Quantizer::accepts_residual(double z_m) const { return std::abs(z_m) < params_.r_thr_m; }
+bool Quantizer::accepts_residual(double z_m) const { return std::abs(z_m) < gate_m_; }
+
+Interval Quantizer::residual_interval(uint32_t code) const {
+  Interval cell = residual_.interval(code);
+  if (code == 0 && params_.mode == RqMode::kNormal) cell.lo_m = std::min(cell.lo_m, -gate_m_);
+  if (code >= residual_.max_code()) cell.hi_m = std::max(cell.hi_m, gate_m_);
+  return cell;
+}
+
+double Quantizer::residual_in_range(double z_m) const {
+  return std::copysign(std::min(std::abs(z_m), residual_.value(residual_.max_code())), z_m);
+}
 
 uint32_t Quantizer::bucket_key(const Eigen::Vector3d& v) const {
   const int l_n = params_.l_n;

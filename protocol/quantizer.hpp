@@ -48,7 +48,8 @@ class UniformQuantizer {
 
 /// Throws std::invalid_argument naming the offending field when `params` is out of range:
 /// l_p in [1, 16], l_n in [1, 8] (the 3 l_n-bit key fits 24 bits), l_z in [1, 8], r_max_m and
-/// r_thr_m finite and > 0, mode and encoding known enum values.
+/// r_thr_m finite and > 0, r_gate_m 0 or finite and >= r_thr_m, mode and encoding known enum
+/// values.
 void validate(const QuantizerParams& params);
 
 /// Flips the plane normal u and the signed residual z together into the canonical hemisphere:
@@ -73,10 +74,17 @@ class Quantizer {
   /// over [0, r_thr) (the paper's f_z exactly). l_z bits in both modes.
   uint32_t residual_code(double z_m) const { return residual_.code(z_m); }
   double residual_value(uint32_t code) const { return residual_.value(code); }
-  Interval residual_interval(uint32_t code) const { return residual_.interval(code); }
+  /// The interval the residual lies in given its code: the cell, except that with a gate beyond
+  /// r_thr (QuantizerParams.r_gate_m) the end cells reach the gate (the saturated residuals).
+  Interval residual_interval(uint32_t code) const;
+  /// The gate in effect: r_gate_m, or r_thr_m when r_gate_m is 0.
+  double residual_gate_m() const { return gate_m_; }
+  /// z with its magnitude clamped to the top cell's midpoint: what the kResidualVector key
+  /// quantizes as n = z u, so that a saturated residual keeps its direction.
+  double residual_in_range(double z_m) const;
   const UniformQuantizer& residual_quantizer() const { return residual_; }
 
-  /// The gate before quantization: |z| < r_thr (false for NaN).
+  /// The gate before quantization: |z| < residual_gate_m() (false for NaN).
   bool accepts_residual(double z_m) const;
 
   /// rQ bucket key of a 3-vector (paper eq. hash(n^q)): per axis l_n-bit code c_j, kNormal: of the
@@ -96,6 +104,7 @@ class Quantizer {
   UniformQuantizer point_;
   UniformQuantizer residual_;
   UniformQuantizer axis_;
+  double gate_m_;
 };
 
 }  // namespace qlio::protocol

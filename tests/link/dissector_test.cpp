@@ -66,6 +66,7 @@ protocol::QuantizerParams example_params() {
   params.l_z = 2;
   params.r_max_m = 50.0;
   params.r_thr_m = 0.125;
+  params.r_gate_m = 0.25;
   params.mode = protocol::RqMode::kResidualVector;
   return params;
 }
@@ -138,6 +139,7 @@ const std::vector<std::string> kFields = {
     "qlio.handshake.l_z",
     "qlio.handshake.r_max_m",
     "qlio.handshake.r_thr_m",
+    "qlio.handshake.r_gate_m",
     "qlio.handshake.mode",
     "qlio.handshake.encoding",
     "qlio.pose.q_w",
@@ -196,6 +198,7 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[0].at("qlio.handshake.l_z"), "2");
   EXPECT_EQ(number(r[0], "qlio.handshake.r_max_m"), 50.0);
   EXPECT_EQ(number(r[0], "qlio.handshake.r_thr_m"), 0.125);
+  EXPECT_EQ(number(r[0], "qlio.handshake.r_gate_m"), 0.25);
   EXPECT_EQ(r[0].at("qlio.handshake.mode"), "1");
   EXPECT_EQ(r[0].at("qlio.handshake.encoding"), "0");
   // POSE_REQUEST

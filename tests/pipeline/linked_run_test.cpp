@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <bit>
 #include <cctype>
 #include <cmath>
@@ -338,26 +339,38 @@ class LinkedRunLoss : public ::testing::TestWithParam<LossyLink> {};
 // A lost FF or FC holds the co-processor's next messages for N_Bs; at ISO 15765-2's 1 s (not
 // the link's default) that outlasts the host's wait for a scan's MEASUREMENTS (0.5 s): the scans
 // behind it time out at the host, and their MEASUREMENTS arrive after the co-processor gave them
-// up. Each is still reported once, with its
-// id, and the run goes on to the end of the data. (This seed and loss rate lose an FF or FC.)
+// up. Each is still reported once, with its id, and the run goes on to the end of the data.
+// Several loss seeds, so that at least one loses an FF or FC whatever the message sizes.
 TEST(LinkedRun, MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan) {
   const Sequence& seq = sequence("mcd-livox", "day02", 6.0);
   LinkedRunConfig config = livox_config(RunMode::kQlio, "can:1M");
   config.resample.alpha = 0.0;
   config.budget.max_message_bytes = 1500;
   config.motion_samples = 4;
-  config.link.impairments = sim_link::parse_impairment_spec("loss=0.002,seed=5");
   config.link.isotp.n_bs_timeout_s = 1.0;  // ISO 15765-2's, above the host's timeout
-  const LinkedResult r = run_linked(config, seq);
-  EXPECT_GE(r.rejected, 1) << "no MEASUREMENTS came after its scan was given up";
-  std::set<uint32_t> ids;
-  for (const LinkedScan& s : r.scans) {
-    EXPECT_NE(s.scan_id, 0u);
-    EXPECT_TRUE(ids.insert(s.scan_id).second) << "scan " << s.scan_id << " reported twice";
-    EXPECT_TRUE(s.fused || !s.abandoned.empty()) << "scan " << s.scan_id;
+  int runs_with_late_measurements = 0;
+  for (int loss_seed = 1; loss_seed <= 6; ++loss_seed) {
+    SCOPED_TRACE("loss seed " + std::to_string(loss_seed));
+    config.link.impairments =
+        sim_link::parse_impairment_spec("loss=0.002,seed=" + std::to_string(loss_seed));
+    const LinkedResult r = run_linked(config, seq);
+    if (r.rejected >= 1) ++runs_with_late_measurements;
+    std::set<uint32_t> ids;
+    for (const LinkedScan& s : r.scans) {
+      EXPECT_NE(s.scan_id, 0u);
+      EXPECT_TRUE(ids.insert(s.scan_id).second) << "scan " << s.scan_id << " reported twice";
+      EXPECT_TRUE(s.fused || !s.abandoned.empty()) << "scan " << s.scan_id;
+    }
+    EXPECT_EQ(r.scans.size() + static_cast<std::size_t>(r.dropped), seq.scans);
+    // The run recovers: a scan after the first one given up is fused again.
+    const auto given_up = std::find_if(r.scans.begin(), r.scans.end(),
+                                       [](const LinkedScan& s) { return !s.fused; });
+    if (given_up != r.scans.end()) {
+      EXPECT_TRUE(std::any_of(given_up, r.scans.end(), [](const LinkedScan& s) { return s.fused; }))
+          << "nothing fused after scan " << given_up->scan_id;
+    }
   }
-  EXPECT_EQ(r.scans.size() + static_cast<std::size_t>(r.dropped), seq.scans);
-  EXPECT_TRUE(r.scans.back().fused) << "the run recovered";
+  EXPECT_GE(runs_with_late_measurements, 1) << "no MEASUREMENTS came after its scan was given up";
 }
 
 // A lossy link (CAN frames lost on the bus model, UART frames lost or hit by bit errors, SPI

@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x02, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v2, MEASUREMENTS, seq, scan 7
+    0x03, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v3, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x02, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x03, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -81,11 +81,13 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   QuantizerParams p;  // l_p 12, l_n 3, l_z 2, r_max 200, r_thr 0.08
   p.mode = RqMode::kResidualVector;
   p.encoding = MeasurementEncoding::kFloat32;
+  p.r_gate_m = 0.1;
   const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
-  EXPECT_EQ(bytes, (Bytes{0x02, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+  EXPECT_EQ(bytes, (Bytes{0x03, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
                           0x0C, 0x03, 0x02,                                // l_p l_n l_z
                           0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
                           0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
+                          0x3F, 0xB9, 0x99, 0x99, 0x99, 0x99, 0x99, 0x9A,  // gate 0.1
                           0x01, 0x01}));                                   // mode, encoding
   const DecodeResult r = decode(bytes, QuantizerParams{});
   ASSERT_TRUE(r) << r.error;
@@ -128,7 +130,7 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
     std::size_t size;
   };
   const Case cases[] = {
-      {make(Handshake{tiny_params()}), {}, 8 + 3 + 16 + 2},
+      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 2},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
       {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28},
       {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1},
@@ -214,9 +216,11 @@ TEST(Codec, TruncationErrorsNameTheField) {
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
   bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 2)");
-  bytes[0] = 3;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 2)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 3)");
+  bytes[0] = 2;  // version 2 had no residual gate in HANDSHAKE
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 3)");
+  bytes[0] = 4;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 3)");
   for (uint8_t type : {0, 8, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;
@@ -390,7 +394,10 @@ TEST(Codec, RejectsBadScanDataAndHandshake) {
   for (const Patch& p :
        {Patch{8, 0, "l_p = 0"}, Patch{8, 17, "l_p = 17"}, Patch{9, 9, "l_n = 9"},
         Patch{10, 0, "l_z"}, Patch{11, 0xC0, "r_max_m"}, Patch{19, 0xFF, "r_thr_m"},
-        Patch{27, 2, "mode"}, Patch{28, 2, "encoding"}}) {
+        Patch{27, 0x3F, "r_gate_m"},  // 2^-15 m: below r_thr
+        Patch{27, 0xBF, "r_gate_m"},  // negative
+        Patch{27, 0xFF, "r_gate_m"},  // NaN
+        Patch{35, 2, "mode"}, Patch{36, 2, "encoding"}}) {
     b = hs;
     b[p.at] = p.value;
     EXPECT_THAT(decode_error(b, {}), HasSubstr(p.field));

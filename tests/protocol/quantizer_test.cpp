@@ -116,6 +116,50 @@ TEST(Quantizer, AcceptsResidualStrictlyInsideThreshold) {
   EXPECT_FALSE(q.accepts_residual(std::nan("")));
 }
 
+TEST(Quantizer, AGateBeyondTheRangeSaturatesTheEndCellsUpToIt) {
+  QuantizerParams p = params(12, 3, 2);  // r_thr 0.08: cells of 0.04
+  p.r_gate_m = 0.2;
+  const Quantizer q(p);
+  EXPECT_EQ(q.residual_gate_m(), 0.2);
+  EXPECT_TRUE(q.accepts_residual(0.1999));
+  EXPECT_TRUE(q.accepts_residual(-0.1999));
+  EXPECT_FALSE(q.accepts_residual(0.2));
+  EXPECT_FALSE(q.accepts_residual(std::nan("")));
+  // Codes and midpoints are the closed quantizer's; only the end intervals reach the gate.
+  EXPECT_EQ(q.residual_code(0.15), 3u);
+  EXPECT_EQ(q.residual_code(-0.15), 0u);
+  EXPECT_NEAR(q.residual_value(3), 0.06, 1e-15);
+  EXPECT_NEAR(q.residual_interval(0).lo_m, -0.2, 1e-15);
+  EXPECT_NEAR(q.residual_interval(0).hi_m, -0.04, 1e-15);
+  EXPECT_NEAR(q.residual_interval(1).lo_m, -0.04, 1e-15);
+  EXPECT_NEAR(q.residual_interval(2).hi_m, 0.04, 1e-15);
+  EXPECT_NEAR(q.residual_interval(3).lo_m, 0.04, 1e-15);
+  EXPECT_NEAR(q.residual_interval(3).hi_m, 0.2, 1e-15);
+  // Every accepted residual lies in its code's interval.
+  for (double z = -0.1995; z < 0.2; z += 0.001) {
+    const Interval in = q.residual_interval(q.residual_code(z));
+    ASSERT_LE(in.lo_m, z);
+    ASSERT_GE(in.hi_m, z);
+  }
+  // kResidualVector: z = |n| over [0, 0.08), cells of 0.02; the top one reaches the gate, and the
+  // key's residual is clamped to the top midpoint 0.07 (the direction survives saturation).
+  p.mode = RqMode::kResidualVector;
+  const Quantizer v(p);
+  EXPECT_NEAR(v.residual_interval(0).lo_m, 0.0, 1e-15);
+  EXPECT_NEAR(v.residual_interval(3).lo_m, 0.06, 1e-15);
+  EXPECT_NEAR(v.residual_interval(3).hi_m, 0.2, 1e-15);
+  EXPECT_NEAR(v.residual_in_range(0.15), 0.07, 1e-15);
+  EXPECT_NEAR(v.residual_in_range(-0.15), -0.07, 1e-15);
+  EXPECT_EQ(v.residual_in_range(0.03), 0.03);
+  const Eigen::Vector3d u(0.6, 0.0, 0.8);
+  EXPECT_EQ(v.bucket_key(v.residual_in_range(0.15) * u), v.bucket_key(0.07 * u));
+  EXPECT_NE(v.bucket_key(0.15 * u), v.bucket_key(0.07 * u));  // unclamped, the axes saturate
+  // r_gate 0 is the paper's closed quantizer: the gate is r_thr, the end cells are cells.
+  const Quantizer closed(params(12, 3, 2));
+  EXPECT_EQ(closed.residual_gate_m(), 0.08);
+  EXPECT_NEAR(closed.residual_interval(3).hi_m, 0.08, 1e-15);
+}
+
 TEST(Quantizer, NormalBucketKeyPacking) {
   const Quantizer q(params(12, 3, 2));  // axis step 0.25 over [-1, 1)
   EXPECT_EQ(q.key_count(), 512u);
@@ -206,6 +250,15 @@ TEST(QuantizerParamsValidation, NamesTheField) {
   p = {};
   p.r_thr_m = std::nan("");
   EXPECT_THAT(message(p), HasSubstr("r_thr_m"));
+  p = {};
+  p.r_gate_m = 0.05;  // below r_thr 0.08
+  EXPECT_THAT(message(p), HasSubstr("r_gate_m = 0.05"));
+  p.r_gate_m = -1.0;
+  EXPECT_THAT(message(p), HasSubstr("r_gate_m"));
+  p.r_gate_m = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(message(p), HasSubstr("r_gate_m"));
+  p.r_gate_m = 0.08;  // equal to r_thr: valid
+  EXPECT_EQ(message(p), "no throw");
   p = {};
   p.mode = static_cast<RqMode>(2);
   EXPECT_THAT(message(p), HasSubstr("mode"));
