@@ -10,6 +10,7 @@
 #include <random>
 
 #include "common/geometry.hpp"
+#include "protocol/quantizer.hpp"
 
 namespace qlio::host {
 namespace {
@@ -350,6 +351,57 @@ TEST(QuantizedUpdate, UninformativeMeasurementsAreSkipped) {
   m.z_lo_m = 1.0;
   m.z_hi_m = 0.0;
   EXPECT_THROW(quantized_update(post, {m}, {}), std::invalid_argument);
+}
+
+// The residual gate. With the gate equal to the quantizer's range (the paper), residuals beyond
+// r_thr are dropped, and which are dropped depends on the pose error: the ones left say the
+// residuals are smaller than they are, and the MAP estimate of a position error is pulled towards
+// the prior. With a gate beyond r_thr (the end cells saturate up to it) nothing near the
+// distribution is dropped and the same cells give the truth. Oracle: the true position error.
+TEST(QuantizedUpdate, ASaturatingGateRemovesTheClosedGatesPullTowardsThePrior) {
+  const double sigma = 0.02;                            // residual noise [m], matched by the update
+  const Eigen::Vector3d dp_true(0.015, -0.012, 0.018);  // true position minus the prior's [m]
+  protocol::QuantizerParams closed;                     // l_z 2, kNormal
+  closed.r_thr_m = 0.04;                                // cells of 2 cm, the gate at 4 cm
+  protocol::QuantizerParams saturating = closed;
+  saturating.r_gate_m = 0.2;
+  QuantizedUpdateConfig config;
+  config.sigma2_m2 = sigma * sigma;
+  config.newton_steps = 10;  // the exact MAP
+  auto estimate = [&](const protocol::QuantizerParams& params, unsigned seed) {
+    const protocol::Quantizer q(params);
+    Belief prior;
+    prior.P = StateMatrix::Identity() * 1e-2;  // wide: the measurements decide
+    std::mt19937 rng(seed);
+    std::normal_distribution<double> g(0.0, 1.0);
+    std::vector<QuantizedResidual> scan;
+    for (int i = 0; i < 20000; ++i) {
+      QuantizedResidual m;
+      m.p_body.setZero();  // position only: r is linear in the state
+      m.normal_world = Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+      // At the prior, the residual of a point on a plane through the true position.
+      const double r = -m.normal_world.dot(dp_true) + sigma * g(rng);
+      if (!q.accepts_residual(r)) continue;
+      const protocol::Interval cell = q.residual_interval(q.residual_code(r));
+      m.z_lo_m = cell.lo_m;
+      m.z_hi_m = cell.hi_m;
+      scan.push_back(m);
+    }
+    Belief post = prior;
+    EXPECT_TRUE(quantized_update(post, scan, config).applied);
+    return Eigen::Vector3d(post.x.p_world_m - prior.x.p_world_m);
+  };
+  double err_closed = 0.0, err_saturating = 0.0, shrink_closed = 0.0;
+  for (unsigned seed = 1; seed <= 5; ++seed) {
+    const Eigen::Vector3d c = estimate(closed, seed), s = estimate(saturating, seed);
+    err_closed += (c - dp_true).norm() / 5;
+    err_saturating += (s - dp_true).norm() / 5;
+    shrink_closed += c.dot(dp_true) / dp_true.squaredNorm() / 5;
+  }
+  // Measured: closed 8.0 mm off, 0.70 of the error recovered; saturating 0.34 mm off.
+  EXPECT_LT(err_saturating, 1.0e-3);
+  EXPECT_GT(err_closed, 3.0 * err_saturating);
+  EXPECT_LT(shrink_closed, 0.9);
 }
 
 }  // namespace

@@ -363,8 +363,8 @@ TEST(LinkedRun, MeasurementsAfterTheirScanWasGivenUpAreNotASecondScan) {
     }
     EXPECT_EQ(r.scans.size() + static_cast<std::size_t>(r.dropped), seq.scans);
     // The run recovers: a scan after the first one given up is fused again.
-    const auto given_up = std::find_if(r.scans.begin(), r.scans.end(),
-                                       [](const LinkedScan& s) { return !s.fused; });
+    const auto given_up =
+        std::find_if(r.scans.begin(), r.scans.end(), [](const LinkedScan& s) { return !s.fused; });
     if (given_up != r.scans.end()) {
       EXPECT_TRUE(std::any_of(given_up, r.scans.end(), [](const LinkedScan& s) { return s.fused; }))
           << "nothing fused after scan " << given_up->scan_id;

@@ -62,10 +62,14 @@ estimator:
 qlio:
   refine_iterations: 2
   host_point_var_m2: 0.0005
+  r_thr_m: 0.03
+  r_gate_m: 0.12
 )";
   const LioProfile p = parse_lio_profile(text, "inline", "x");
   EXPECT_EQ(p.refine.iterations, 2);
   EXPECT_DOUBLE_EQ(p.host_point_var_m2, 5e-4);
+  EXPECT_DOUBLE_EQ(p.quantizer.r_thr_m, 0.03);
+  EXPECT_DOUBLE_EQ(p.quantizer.r_gate_m, 0.12);
   EXPECT_EQ(p.central.map.neighborhood, coprocessor::MapNeighborhood::kNearby19);
   EXPECT_EQ(p.central.association.threads, 2);
   EXPECT_DOUBLE_EQ(p.central.scan_voxel_m, 0.3);
@@ -93,6 +97,8 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  refine_iterations: 21\n", "qlio.refine_iterations: must be in [0, 20]");
   expect_error("qlio:\n  refine_iterations: 1.5\n", "qlio.refine_iterations: cannot read");
   expect_error("qlio:\n  host_point_var_m2: 0\n", "qlio.host_point_var_m2: must be in");
+  expect_error("qlio:\n  r_thr_m: 0.05\n  r_gate_m: 0.04\n",
+               "bad.yaml: qlio: QuantizerParams.r_gate_m = 0.040000 must be 0");
 }
 
 }  // namespace
