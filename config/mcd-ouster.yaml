@@ -48,8 +48,9 @@ qlio:
   l_n: 3                   # bits per rQ axis (512 buckets)
   l_z: 2                   # bits per residual
   r_max_m: 200.0           # point range (-r_max, r_max)
-  r_thr_m: 0.04            # residual quantizer range: l_z = 2 cells of 2 cm, about the range noise
-  r_gate_m: 0.08           # residual gate |z| < r_gate; the end cells saturate up to it (0: r_thr, the paper)
+  r_thr_m: 0.08            # residual range |z| < r_thr (the authors' gate: 2 x thr)
+  r_gate_m: 0.0            # gate = r_thr, the paper's closed quantizer (2 cm cells, r_thr 0.04 and
+                           # r_gate 0.08: day02 1.11x central over 5 noise realizations, 0.99x so)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
   ds0_m: 0.4               # rQ resampling base voxel ds_0
   alpha: 0.0               # rQ resampling distance penalty (paper: 1.2); 0: the 2 ds_0 voxels are the candidates of the cap
