@@ -71,31 +71,35 @@ def load(mode, seq, profile, noise="0"):
         return json.load(open(os.path.join(out, f"{name}.json")))
     except Exception:
         return None
+def cases():
+    for seq in seqs:
+        for profile in profiles:
+            yield seq, profile, sensors.get(profile, profile)
+def summarize(by_sensor, what, of):
+    for sensor, rs in by_sensor.items():
+        print(f"\n{sensor}: {what} max {max(rs):.2f}, mean {sum(rs) / len(rs):.2f}, "
+              f"{sum(1 for r in rs if r <= 1.05)} of {len(rs)} {of}within 1.05x")
 print(f"Noise realization {noises[0]} (0: the sequence's own).\n")
 print("| sequence | sensor | central ATE m/deg | QLIO ATE m/deg | ratio | bytes/scan mean/max | "
       "meas./scan | bits/meas. (ours) | bits/meas. (paper's count) |")
 print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
 ratios = {}
-for seq in seqs:
-    for profile in profiles:
-        sensor = sensors.get(profile, profile)
-        c, q = load("central", seq, profile, noises[0]), load("qlio", seq, profile, noises[0])
-        ca = (c or {}).get("accuracy", {})
-        qa = (q or {}).get("accuracy", {})
-        if not ca or not qa or q.get("diverged"):
-            print(f"| {seq} | {sensor} | {'X' if not ca else ca['ate_trans_rmse_m']} | X | - | - | - | - | - |")
-            ratios.setdefault(sensor, []).append(float("inf"))
-            continue
-        r = qa["ate_trans_rmse_m"] / ca["ate_trans_rmse_m"]
-        ratios.setdefault(sensor, []).append(r)
-        print(f"| {seq} | {sensor} | {ca['ate_trans_rmse_m']:.4f}/{ca['ate_rot_rmse_deg']:.3f} | "
-              f"{qa['ate_trans_rmse_m']:.4f}/{qa['ate_rot_rmse_deg']:.3f} | {r:.2f} | "
-              f"{q['bytes_per_scan_mean']:.0f}/{q['bytes_per_scan_max']:.0f} | "
-              f"{q['measurements_per_scan_mean']:.1f} | {q['bits_per_measurement']:.2f} | "
-              f"{q['paper_bits_per_measurement']:.2f} |")
-for sensor, rs in ratios.items():
-    print(f"\n{sensor}: ATE ratio QLIO/central max {max(rs):.2f}, mean {sum(rs) / len(rs):.2f}, "
-          f"{sum(1 for r in rs if r <= 1.05)} of {len(rs)} within 1.05x")
+for seq, profile, sensor in cases():
+    c, q = load("central", seq, profile, noises[0]), load("qlio", seq, profile, noises[0])
+    ca = (c or {}).get("accuracy", {})
+    qa = (q or {}).get("accuracy", {})
+    if not ca or not qa or q.get("diverged"):
+        print(f"| {seq} | {sensor} | {'X' if not ca else ca['ate_trans_rmse_m']} | X | - | - | - | - | - |")
+        ratios.setdefault(sensor, []).append(float("inf"))
+        continue
+    r = qa["ate_trans_rmse_m"] / ca["ate_trans_rmse_m"]
+    ratios.setdefault(sensor, []).append(r)
+    print(f"| {seq} | {sensor} | {ca['ate_trans_rmse_m']:.4f}/{ca['ate_rot_rmse_deg']:.3f} | "
+          f"{qa['ate_trans_rmse_m']:.4f}/{qa['ate_rot_rmse_deg']:.3f} | {r:.2f} | "
+          f"{q['bytes_per_scan_mean']:.0f}/{q['bytes_per_scan_max']:.0f} | "
+          f"{q['measurements_per_scan_mean']:.1f} | {q['bits_per_measurement']:.2f} | "
+          f"{q['paper_bits_per_measurement']:.2f} |")
+summarize(ratios, "ATE ratio QLIO/central", "")
 if len(noises) > 1:
     def ate(run):
         if not run or run.get("diverged") or not run.get("accuracy"):
@@ -107,20 +111,15 @@ if len(noises) > 1:
           "ratio per realization | within 1.05x |")
     print("|---|---|---:|---:|---:|---|---:|")
     means = {}
-    for seq in seqs:
-        for profile in profiles:
-            sensor = sensors.get(profile, profile)
-            c = [ate(load("central", seq, profile, n)) for n in noises]
-            q = [ate(load("qlio", seq, profile, n)) for n in noises]
-            rs = [b / a for a, b in zip(c, q)]
-            r = (sum(q) / len(q)) / (sum(c) / len(c))
-            means.setdefault(sensor, []).append(r)
-            print(f"| {seq} | {sensor} | {sum(c) / len(c):.4f} | {sum(q) / len(q):.4f} | {r:.2f} | "
-                  f"{' '.join(f'{x:.2f}' for x in rs)} | {sum(1 for x in rs if x <= 1.05)}"
-                  f"/{len(rs)} |")
-    for sensor, rs in means.items():
-        print(f"\n{sensor}: ratio of mean ATE max {max(rs):.2f}, mean {sum(rs) / len(rs):.2f}, "
-              f"{sum(1 for r in rs if r <= 1.05)} of {len(rs)} sequences within 1.05x")
+    for seq, profile, sensor in cases():
+        c = [ate(load("central", seq, profile, n)) for n in noises]
+        q = [ate(load("qlio", seq, profile, n)) for n in noises]
+        rs = [b / a for a, b in zip(c, q)]
+        r = (sum(q) / len(q)) / (sum(c) / len(c))
+        means.setdefault(sensor, []).append(r)
+        print(f"| {seq} | {sensor} | {sum(c) / len(c):.4f} | {sum(q) / len(q):.4f} | {r:.2f} | "
+              f"{' '.join(f'{x:.2f}' for x in rs)} | {sum(1 for x in rs if x <= 1.05)}/{len(rs)} |")
+    summarize(means, "ratio of mean ATE", "sequences ")
 PY
 [ "$bench_cleanup" = 1 ] && rm -rf "$out"
 exit 0
