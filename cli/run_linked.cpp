@@ -5,12 +5,14 @@
 #include <algorithm>
 #include <iostream>
 #include <numeric>
+#include <stdexcept>
 
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "pipeline/linked_run.hpp"
 #include "protocol/codec.hpp"
+#include "protocol/quantizer.hpp"
 
 namespace qlio::cli {
 namespace {
@@ -33,6 +35,12 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
+  try {
+    protocol::validate(c.quantizer);
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(
+        fmt::format("--lp/--ln/--lz/--rthr/--gate with profile {}: {}", o.profile, e.what()));
+  }
   try {
     c.link = sim_link::parse_link_spec(o.link.empty() ? "spi:10M" : o.link);
   } catch (const std::invalid_argument& e) {
