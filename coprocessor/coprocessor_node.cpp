@@ -58,22 +58,23 @@ RqMeasurement rq_measurement(const PlaneMatch& match, const protocol::Quantizer&
 }
 
 /// The rQ buckets cut to the MEASUREMENTS byte cap by information (budget_select.hpp); the
-/// rows are taken at the prior attitude of the LiDAR.
+/// rows are taken at the prior attitude of the LiDAR. The cap is that of the quantized message
+/// at the handshake's bit widths in both encodings: the float32 baseline (rQrs-float) sends the
+/// very measurements QLIO would, so that the two differ only by the quantization.
 std::vector<RqBucket> keep_within_budget(std::vector<RqBucket> buckets,
                                          const std::vector<RqMeasurement>& rq,
                                          const Eigen::Matrix3d& R_world_lidar,
                                          const CoprocessorConfig& config) {
-  if (config.budget.max_message_bytes == 0 ||
-      config.quantizer.encoding != protocol::MeasurementEncoding::kQuantized) {
-    return buckets;
-  }
+  if (config.budget.max_message_bytes == 0) return buckets;
+  protocol::QuantizerParams quantized = config.quantizer;
+  quantized.encoding = protocol::MeasurementEncoding::kQuantized;
   std::vector<Eigen::Matrix<double, 6, 1>> rows(rq.size());  // filled for the candidates only
   for (const auto& bucket : buckets) {
     for (const uint32_t i : bucket.members) {
       rows[i] = pose_jacobian(rq[i].normal_world, R_world_lidar * rq[i].p_lidar);
     }
   }
-  return select_to_budget(buckets, rows, config.quantizer, config.budget);
+  return select_to_budget(buckets, rows, quantized, config.budget);
 }
 
 }  // namespace

@@ -577,6 +577,33 @@ TEST_F(CoprocessorRoom, MotionSamplesUndistortASweepThatIsNotAtConstantVelocity)
   EXPECT_GT(percentile(constant_velocity, 0.5), 0.01) << "the wobble is visible without samples";
 }
 
+TEST_F(CoprocessorRoom, UnderACapTheFloatBaselineSendsTheMeasurementsQlioWould) {
+  config_.budget.max_message_bytes = 600;  // well below the scan's ~1000 associations
+  Coprocessor quantized_node(config_);
+  const auto quantized = std::get<protocol::Measurements>(run_two_scans(quantized_node).body);
+  config_.quantizer.encoding = protocol::MeasurementEncoding::kFloat32;
+  Coprocessor float_node(config_);
+  const auto floats = std::get<protocol::Measurements>(run_two_scans(float_node).body);
+  ASSERT_TRUE(floats.groups.empty());
+  // The quantized members in message order (by key, then point order), as the float ones are.
+  std::vector<std::array<uint32_t, 3>> codes;
+  for (const auto& group : quantized.groups) {
+    for (const auto& member : group.members) {
+      codes.push_back({member.p_code[0], member.p_code[1], member.p_code[2]});
+    }
+  }
+  ASSERT_GT(codes.size(), 50u);
+  ASSERT_EQ(floats.floats.size(), codes.size());
+  const protocol::Quantizer q(config_.quantizer);
+  for (std::size_t i = 0; i < codes.size(); ++i) {
+    const Eigen::Vector3f& p = floats.floats[i].p_lidar;
+    EXPECT_EQ(
+        (std::array<uint32_t, 3>{q.point_code(p.x()), q.point_code(p.y()), q.point_code(p.z())}),
+        codes[i])
+        << i;
+  }
+}
+
 TEST_F(CoprocessorRoom, Float32MeasurementsCarryTheMatches) {
   config_.quantizer.encoding = protocol::MeasurementEncoding::kFloat32;
   Coprocessor node(config_);
