@@ -103,15 +103,15 @@ Quantizer::Quantizer(const QuantizerParams& params)
       point_(-params.r_max_m, params.r_max_m, params.l_p),
       residual_(params.mode == RqMode::kNormal ? -params.r_thr_m : 0.0, params.r_thr_m, params.l_z),
       axis_(params.mode == RqMode::kNormal ? -1.0 : -params.r_thr_m,
-            params.mode == RqMode::kNormal ? 1.0 : params.r_thr_m, params.l_n),
-      gate_m_(params.r_gate_m > 0.0 ? params.r_gate_m : params.r_thr_m) {}
+            params.mode == RqMode::kNormal ? 1.0 : params.r_thr_m, params.l_n) {}
 
-bool Quantizer::accepts_residual(double z_m) const { return std::abs(z_m) < gate_m_; }
+bool Quantizer::accepts_residual(double z_m) const { return std::abs(z_m) < residual_gate_m(); }
 
 Interval Quantizer::residual_interval(uint32_t code) const {
   Interval cell = residual_.interval(code);
-  if (code == 0 && params_.mode == RqMode::kNormal) cell.lo_m = std::min(cell.lo_m, -gate_m_);
-  if (code >= residual_.max_code()) cell.hi_m = std::max(cell.hi_m, gate_m_);
+  const double gate_m = residual_gate_m();
+  if (code == 0 && params_.mode == RqMode::kNormal) cell.lo_m = std::min(cell.lo_m, -gate_m);
+  if (code >= residual_.max_code()) cell.hi_m = std::max(cell.hi_m, gate_m);
   return cell;
 }
 

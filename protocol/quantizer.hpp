@@ -78,7 +78,9 @@ class Quantizer {
   /// r_thr (QuantizerParams.r_gate_m) the end cells reach the gate (the saturated residuals).
   Interval residual_interval(uint32_t code) const;
   /// The gate in effect: r_gate_m, or r_thr_m when r_gate_m is 0.
-  double residual_gate_m() const { return gate_m_; }
+  double residual_gate_m() const {
+    return params_.r_gate_m > 0.0 ? params_.r_gate_m : params_.r_thr_m;
+  }
   /// z with its magnitude clamped to the top cell's midpoint: what the kResidualVector key
   /// quantizes as n = z u, so that a saturated residual keeps its direction.
   double residual_in_range(double z_m) const;
@@ -104,7 +106,6 @@ class Quantizer {
   UniformQuantizer point_;
   UniformQuantizer residual_;
   UniformQuantizer axis_;
-  double gate_m_;
 };
 
 }  // namespace qlio::protocol
