@@ -20,7 +20,7 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
-local kProtocolVersion = 3
+local kProtocolVersion = 4
 local kMaxMotionSamples = 16
 local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
@@ -80,6 +80,8 @@ local F = {
   motion_tx = ProtoField.float("qlio.motion.t_x", "translation x [m]"),
   motion_ty = ProtoField.float("qlio.motion.t_y", "translation y [m]"),
   motion_tz = ProtoField.float("qlio.motion.t_z", "translation z [m]"),
+  prior_flag = ProtoField.uint8("qlio.prior.present", "Prior spread present"),
+  prior_entry = ProtoField.float("qlio.prior.l", "Cholesky factor entry L(i, j)"),
   meas_encoding = ProtoField.uint8("qlio.meas.encoding", "Encoding used", base.DEC, encodings),
   meas_params_frame = ProtoField.framenum("qlio.meas.params_frame", "Parameters from HANDSHAKE in"),
   group_count = ProtoField.uint16("qlio.meas.group_count", "Group count G"),
@@ -290,6 +292,34 @@ local function dissect_stamp_body(field, name)
   end
 end
 
+-- The optional prior spread: a flag, then the 21 lower entries of the Cholesky factor L of the
+-- prior's [dp, dtheta] covariance, row by row (f32); the diagonal must be positive.
+local function dissect_prior(tvb, tree, offset)
+  if not have(tvb, tree, offset, 1, "POSE_RESPONSE prior flag") then return nil end
+  local present = tvb(offset, 1):uint()
+  tree:add(F.prior_flag, tvb(offset, 1))
+  offset = offset + 1
+  if present == 0 then return offset end
+  if present ~= 1 then
+    tree:add_proto_expert_info(E.invalid, string.format("prior flag %d is not 0 or 1", present))
+    return nil
+  end
+  if not have(tvb, tree, offset, 84, "prior_pose_sqrt_cov") then return nil end
+  local prior = tree:add(tvb(offset, 84), "Prior pose covariance factor L (P = L L^T)")
+  for i = 0, 5 do
+    for j = 0, i do
+      local item = prior:add(F.prior_entry, tvb(offset, 4))
+      item:append_text(string.format(" (%d, %d)", i, j))
+      if i == j and not (tvb(offset, 4):float() > 0) then
+        item:add_proto_expert_info(E.invalid,
+                                   string.format("prior_pose_sqrt_cov diagonal %d is not positive", i))
+      end
+      offset = offset + 4
+    end
+  end
+  return offset
+end
+
 local function dissect_pose_response(tvb, _, tree, offset)
   if not have(tvb, tree, offset, 16, "POSE_RESPONSE stamps") then return nil end
   tree:add(F.t_k, tvb(offset, 8))
@@ -319,7 +349,7 @@ local function dissect_pose_response(tvb, _, tree, offset)
     for k, field in ipairs(fields) do sample:add(field, tvb(offset + 4 * k, 4)) end
     offset = offset + kMotionSampleBytes
   end
-  return offset
+  return dissect_prior(tvb, tree, offset)
 end
 
 local function dissect_state_update(tvb, _, tree, offset)

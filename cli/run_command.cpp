@@ -299,6 +299,11 @@ void add_run_command(CLI::App& app) {
                   "for undistortion (0 = the paper's constant-velocity interpolation; default: the "
                   "profile's motion_samples)")
       ->check(CLI::Range(0, 16));
+  cmd->add_option("--prior-spread", opts->prior_spread,
+                  "qlio/rqrs: 1 = the host sends its prior pose covariance with POSE_RESPONSE and "
+                  "the co-processor's re-association is regularized by it; 0 = a fixed prior "
+                  "(default: the profile's prior_spread)")
+      ->check(CLI::Range(0, 1));
   cmd->add_option("--max-bytes", opts->max_message_bytes,
                   "qlio: cap on each MEASUREMENTS message [bytes], kept by choosing the "
                   "measurements that tell most about the pose (0 = no cap; default: the profile's "

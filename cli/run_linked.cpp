@@ -33,6 +33,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
                                               : host::QuantizedUpdateMethod::kQmap;
   c.update.newton_steps = o.newton_steps;
   if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
+  if (o.prior_spread >= 0) c.prior_spread = o.prior_spread == 1;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
   try {
@@ -126,7 +127,8 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"refine_iterations", run.config().refine.iterations},
         {"host_point_var_m2", run.config().host_point_var_m2},
         {"max_message_bytes", run.config().budget.max_message_bytes},
-        {"motion_samples", run.config().motion_samples}}},
+        {"motion_samples", run.config().motion_samples},
+        {"prior_spread", run.config().prior_spread}}},
       {"scans", result.estimate.size()},
       {"scans_dropped", run.scans_dropped()},
       {"rejected_messages", run.rejected_messages()},

@@ -55,4 +55,5 @@ qlio:
   max_message_bytes: 1500  # MEASUREMENTS cap per scan, filled by D-optimal selection (0: no cap)
   motion_samples: 4        # host IMU poses per POSE_RESPONSE for undistortion (0: constant velocity, the paper)
   refine_iterations: 3     # co-processor re-association steps (0: the paper's single association)
+  prior_spread: true       # host sends its prior pose covariance; the re-association is regularized by it
   # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)

@@ -17,15 +17,28 @@ Eigen::Isometry3d retract(const Eigen::Isometry3d& T_prior, const Vector6d& delt
   return T;
 }
 
-}  // namespace
-
-Eigen::Isometry3d refine_association_pose(PlaneAssociator& associator, const LocalMap& map,
-                                          const Eigen::Isometry3d& T_world_body_prior,
-                                          const Eigen::Isometry3d& T_body_lidar,
-                                          const AssociationRefineConfig& config) {
-  Matrix6d W = Matrix6d::Zero();  // prior information
+/// The prior information matrix W = P^-1: (L L^T)^-1 from the host's factor, else the config's
+/// diagonal.
+Matrix6d prior_information(const AssociationRefineConfig& config,
+                           const std::optional<Eigen::Matrix<float, 6, 6>>& prior_sqrt_cov) {
+  if (prior_sqrt_cov && config.use_host_prior) {
+    const Matrix6d L_inv =
+        prior_sqrt_cov->cast<double>().triangularView<Eigen::Lower>().solve(Matrix6d::Identity());
+    return L_inv.transpose() * L_inv;
+  }
+  Matrix6d W = Matrix6d::Zero();
   W.diagonal().head<3>().setConstant(1.0 / (config.prior_sigma_m * config.prior_sigma_m));
   W.diagonal().tail<3>().setConstant(1.0 / (config.prior_sigma_rad * config.prior_sigma_rad));
+  return W;
+}
+
+}  // namespace
+
+Eigen::Isometry3d refine_association_pose(
+    PlaneAssociator& associator, const LocalMap& map, const Eigen::Isometry3d& T_world_body_prior,
+    const Eigen::Isometry3d& T_body_lidar, const AssociationRefineConfig& config,
+    const std::optional<Eigen::Matrix<float, 6, 6>>& prior_sqrt_cov) {
+  const Matrix6d W = prior_information(config, prior_sqrt_cov);
   const double point_info = 1.0 / (config.point_sigma_m * config.point_sigma_m);
   Vector6d delta = Vector6d::Zero();  // current pose relative to the prior
   for (int iteration = 0; iteration < config.iterations; ++iteration) {

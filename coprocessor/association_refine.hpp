@@ -1,6 +1,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <optional>
 
 #include "coprocessor/local_map.hpp"
 #include "coprocessor/plane_association.hpp"
@@ -14,17 +15,21 @@ namespace qlio::coprocessor {
 struct AssociationRefineConfig {
   int iterations = 0;             ///< registration steps before the final association (0: off)
   double point_sigma_m = 0.03;    ///< point-to-plane noise [m]
-  double prior_sigma_m = 0.05;    ///< position prior [m]
-  double prior_sigma_rad = 0.01;  ///< attitude prior [rad]
+  double prior_sigma_m = 0.05;    ///< position prior [m], when the host sends no prior spread
+  double prior_sigma_rad = 0.01;  ///< attitude prior [rad], when the host sends no prior spread
+  bool use_host_prior = true;     ///< regularize with the host's prior covariance when sent
   double convergence_m = 1e-4;    ///< stop when the step (position, and rad x 1 m) is below this
 };
 
 /// The body pose the associations are made at: T_world_body_prior refined by
 /// config.iterations registration steps against the map (each re-runs the k-NN search). Returns the
-/// prior itself when iterations is 0 or no point associates.
-Eigen::Isometry3d refine_association_pose(PlaneAssociator& associator, const LocalMap& map,
-                                          const Eigen::Isometry3d& T_world_body_prior,
-                                          const Eigen::Isometry3d& T_body_lidar,
-                                          const AssociationRefineConfig& config);
+/// prior itself when iterations is 0 or no point associates. prior_sqrt_cov (the lower Cholesky
+/// factor of the prior's [dp, dtheta] covariance, as POSE_RESPONSE carries it), when given and
+/// config.use_host_prior, replaces the config's diagonal prior: the steps are then those of the
+/// host's iterated update on the pose (whose measurements depend on the pose alone).
+Eigen::Isometry3d refine_association_pose(
+    PlaneAssociator& associator, const LocalMap& map, const Eigen::Isometry3d& T_world_body_prior,
+    const Eigen::Isometry3d& T_body_lidar, const AssociationRefineConfig& config,
+    const std::optional<Eigen::Matrix<float, 6, 6>>& prior_sqrt_cov = std::nullopt);
 
 }  // namespace qlio::coprocessor

@@ -235,7 +235,8 @@ Bytes Coprocessor::process_split(PendingScan& pending) {
   if (map_.point_count() > 0) {
     const Eigen::Isometry3d T_world_body_prior = pose.T_world_body_prev * pose.T_prev_k;
     associator_.reset(scan_points_);
-    const std::vector<PlaneMatch> matches = associate_at_prior(T_world_body_prior);
+    const std::vector<PlaneMatch> matches =
+        associate_at_prior(T_world_body_prior, pose.prior_pose_sqrt_cov);
     report.matches = matches.size();
     t_assoc = now();
 
@@ -295,11 +296,12 @@ Bytes Coprocessor::process_split(PendingScan& pending) {
 }
 
 std::vector<PlaneMatch> Coprocessor::associate_at_prior(
-    const Eigen::Isometry3d& T_world_body_prior) {
+    const Eigen::Isometry3d& T_world_body_prior,
+    const std::optional<protocol::Matrix6f>& prior_sqrt_cov) {
   const Eigen::Isometry3d T_world_lidar_prior = T_world_body_prior * config_.T_body_lidar;
   if (config_.refine.iterations <= 0) return associator_.associate(map_, T_world_lidar_prior, true);
   const Eigen::Isometry3d T_world_body = refine_association_pose(
-      associator_, map_, T_world_body_prior, config_.T_body_lidar, config_.refine);
+      associator_, map_, T_world_body_prior, config_.T_body_lidar, config_.refine, prior_sqrt_cov);
   std::vector<PlaneMatch> matches =
       associator_.associate(map_, T_world_body * config_.T_body_lidar, true);
   // The planes are chosen at the refined pose; the residuals are those at the prior, where the

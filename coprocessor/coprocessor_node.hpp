@@ -153,7 +153,9 @@ class Coprocessor {
   Bytes process_split(PendingScan& pending);
   /// The matches of the current scan with their residuals at the prior pose (planes chosen there,
   /// or at the refined pose when config.refine is on).
-  std::vector<PlaneMatch> associate_at_prior(const Eigen::Isometry3d& T_world_body_prior);
+  std::vector<PlaneMatch> associate_at_prior(
+      const Eigen::Isometry3d& T_world_body_prior,
+      const std::optional<protocol::Matrix6f>& prior_sqrt_cov);
   Bytes process_scan_codec(PendingScan& pending);
   void insert_scan(const Eigen::Isometry3d& T_world_body);
   void reject(std::string error);

@@ -101,6 +101,12 @@ inline std::vector<std::vector<uint8_t>> seed_messages() {
   response.T_world_body_prev.translation() = Eigen::Vector3d(10, 20, -3);
   response.motion = {{50'000, {0.01f, 0.02f, -0.03f}, {-0.4f, 0.05f, 0.f}}};
   add(response, all[0], 3);
+  Matrix6f L = Matrix6f::Zero();  // a prior spread: 2 cm and 1 mrad, some correlation
+  L.diagonal() << 0.02f, 0.02f, 0.01f, 1e-3f, 1e-3f, 2e-3f;
+  L(2, 0) = 0.005f;
+  L(5, 1) = -1e-4f;
+  response.prior_pose_sqrt_cov = L;
+  add(response, all[0], 8);
   StateUpdate update;
   update.t_k = common::Stamp{2'000'000'000};
   update.T_world_body = response.T_world_body_prev;

@@ -35,6 +35,15 @@ std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measureme
   return residuals;
 }
 
+std::optional<protocol::Matrix6f> pose_sqrt_cov(const Belief& belief) {
+  static_assert(kRot == kPos + 3, "the pose block is [dp, dtheta]");
+  const Eigen::LLT<Matrix6d> llt(belief.P.block<6, 6>(kPos, kPos));
+  if (llt.info() != Eigen::Success) return std::nullopt;
+  const protocol::Matrix6f L = llt.matrixL().toDenseMatrix().cast<float>();
+  if (!L.allFinite() || !(L.diagonal().array() > 0.0f).all()) return std::nullopt;
+  return L;
+}
+
 HostNode::HostNode(const HostNodeConfig& config, Clock clock)
     : config_(config), clock_(std::move(clock)), filter_(config.estimator) {
   if (!(config.measurement_timeout_s > 0.0) || !std::isfinite(config.measurement_timeout_s)) {
@@ -136,6 +145,7 @@ std::vector<Bytes> HostNode::answer_ready() {
       response.T_world_body_prev = T_world_body_k;
     }
     response.motion = motion_samples(response, T_world_body_k);
+    if (prior && config_.send_prior_spread) response.prior_pose_sqrt_cov = pose_sqrt_cov(*prior);
     out.push_back(encode(response, request.scan_id));
     awaiting_ = request;
     awaiting_->T_world_body_prior = T_world_body_k;

@@ -33,7 +33,14 @@ struct HostNodeConfig {
   /// protocol::kMaxMotionSamples; 0: none (the co-processor interpolates dT_k at constant
   /// velocity, as in the paper).
   int motion_samples = 0;
+  /// Send the prior's pose covariance (its Cholesky factor) in every POSE_RESPONSE, so that the
+  /// co-processor's re-association is regularized by the filter's own prior (an extension).
+  bool send_prior_spread = false;
 };
+
+/// The lower Cholesky factor of belief.P's pose block [dp, dtheta], as POSE_RESPONSE carries it;
+/// nullopt if that block is not positive definite in f32.
+std::optional<protocol::Matrix6f> pose_sqrt_cov(const Belief& belief);
 
 /// What happened to one scan on the host.
 struct HostScanReport {

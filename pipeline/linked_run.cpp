@@ -67,6 +67,7 @@ LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode) {
   c.refine = profile.refine;
   c.budget = profile.budget;
   c.motion_samples = profile.motion_samples;
+  c.prior_spread = profile.prior_spread;
   c.host_point_var_m2 = profile.host_point_var_m2;
   return c;
 }
@@ -102,6 +103,7 @@ host::HostNodeConfig host_node_config(const LinkedRunConfig& c) {
       c.host_point_var_m2 > 0.0 ? c.host_point_var_m2 : c.lio.laser_point_var_m2;
   host.T_body_lidar = c.lio.T_body_lidar;
   host.motion_samples = c.motion_samples;
+  host.send_prior_spread = c.prior_spread;
   return host;
 }
 

@@ -41,6 +41,7 @@ struct LinkedRunConfig {
   coprocessor::AssociationRefineConfig refine;  ///< co-processor re-association (split modes)
   coprocessor::BudgetSelectConfig budget;       ///< MEASUREMENTS byte cap (qlio mode)
   int motion_samples = 0;          ///< host's IMU motion samples per POSE_RESPONSE (split modes)
+  bool prior_spread = false;       ///< host sends its prior pose covariance (split modes)
   double host_point_var_m2 = 0.0;  ///< split host's point variance [m^2]; 0: lio's
   host::QuantizedUpdateConfig update;
   protocol::ScanCodecConfig scan_codec;  ///< codec options (the codec follows the mode)

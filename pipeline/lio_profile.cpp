@@ -121,53 +121,58 @@ void read_estimator(const YAML::Node& root, std::string_view source, CentralConf
                });
 }
 
-void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& profile) {
+/// One key of the `qlio:` section into the profile.
+void read_qlio_key(const YamlSection& s, const std::string& key, const YAML::Node& n,
+                   LioProfile& profile) {
   auto& q = profile.quantizer;
   auto& rs = profile.resample;
-  read_section(
-      root, source, "qlio",
-      {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "r_gate_m", "rq_mode", "ds0_m", "alpha", "seed",
-       "refine_iterations", "host_point_var_m2", "max_message_bytes", "motion_samples"},
-      [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
-        if (key == "l_p") q.l_p = positive_int(s, key, n, 16);
-        if (key == "l_n") q.l_n = positive_int(s, key, n, 8);
-        if (key == "l_z") q.l_z = positive_int(s, key, n, 8);
-        if (key == "r_max_m") q.r_max_m = s.number_in(key, n, 1.0, 1e4);
-        if (key == "r_thr_m") q.r_thr_m = s.number_in(key, n, 1e-4, 10.0);
-        if (key == "r_gate_m") q.r_gate_m = s.number_in(key, n, 0.0, 10.0);
-        if (key == "rq_mode") {
-          q.mode = s.parse_enum(key, n,
-                                std::array<std::pair<std::string_view, protocol::RqMode>, 2>{
-                                    {{"normal", protocol::RqMode::kNormal},
-                                     {"residual", protocol::RqMode::kResidualVector}}});
-        }
-        if (key == "ds0_m") rs.ds0_m = s.number_in(key, n, 0.0, 100.0);
-        if (key == "alpha") rs.alpha = s.number_in(key, n, 0.0, 100.0);
-        if (key == "seed") rs.seed = static_cast<uint64_t>(positive_int(s, key, n, 1 << 30));
-        if (key == "refine_iterations") {
-          profile.refine.iterations = s.scalar<int>(key, n);
-          if (profile.refine.iterations < 0 || profile.refine.iterations > 20) {
-            s.fail(key, "must be in [0, 20]");
-          }
-        }
-        if (key == "max_message_bytes") {
-          const int bytes = s.scalar<int>(key, n);
-          if (bytes != 0 && (bytes < 64 || bytes > 65535)) {
-            s.fail(key, "must be 0 (no cap) or in [64, 65535]");
-          }
-          profile.budget.max_message_bytes = static_cast<std::size_t>(bytes);
-        }
-        if (key == "motion_samples") {
-          profile.motion_samples = s.scalar<int>(key, n);
-          if (profile.motion_samples < 0 ||
-              profile.motion_samples > static_cast<int>(protocol::kMaxMotionSamples)) {
-            s.fail(key, fmt::format("must be in [0, {}]", protocol::kMaxMotionSamples));
-          }
-        }
-        if (key == "host_point_var_m2") {
-          profile.host_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);
-        }
-      });
+  if (key == "l_p") q.l_p = positive_int(s, key, n, 16);
+  if (key == "l_n") q.l_n = positive_int(s, key, n, 8);
+  if (key == "l_z") q.l_z = positive_int(s, key, n, 8);
+  if (key == "r_max_m") q.r_max_m = s.number_in(key, n, 1.0, 1e4);
+  if (key == "r_thr_m") q.r_thr_m = s.number_in(key, n, 1e-4, 10.0);
+  if (key == "r_gate_m") q.r_gate_m = s.number_in(key, n, 0.0, 10.0);
+  if (key == "rq_mode") {
+    q.mode = s.parse_enum(key, n,
+                          std::array<std::pair<std::string_view, protocol::RqMode>, 2>{
+                              {{"normal", protocol::RqMode::kNormal},
+                               {"residual", protocol::RqMode::kResidualVector}}});
+  }
+  if (key == "ds0_m") rs.ds0_m = s.number_in(key, n, 0.0, 100.0);
+  if (key == "alpha") rs.alpha = s.number_in(key, n, 0.0, 100.0);
+  if (key == "seed") rs.seed = static_cast<uint64_t>(positive_int(s, key, n, 1 << 30));
+  if (key == "refine_iterations") {
+    profile.refine.iterations = s.scalar<int>(key, n);
+    if (profile.refine.iterations < 0 || profile.refine.iterations > 20) {
+      s.fail(key, "must be in [0, 20]");
+    }
+  }
+  if (key == "max_message_bytes") {
+    const int bytes = s.scalar<int>(key, n);
+    if (bytes != 0 && (bytes < 64 || bytes > 65535)) {
+      s.fail(key, "must be 0 (no cap) or in [64, 65535]");
+    }
+    profile.budget.max_message_bytes = static_cast<std::size_t>(bytes);
+  }
+  if (key == "motion_samples") {
+    profile.motion_samples = s.scalar<int>(key, n);
+    if (profile.motion_samples < 0 ||
+        profile.motion_samples > static_cast<int>(protocol::kMaxMotionSamples)) {
+      s.fail(key, fmt::format("must be in [0, {}]", protocol::kMaxMotionSamples));
+    }
+  }
+  if (key == "prior_spread") profile.prior_spread = s.scalar<bool>(key, n);
+  if (key == "host_point_var_m2") profile.host_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);
+}
+
+void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& profile) {
+  read_section(root, source, "qlio",
+               {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "r_gate_m", "rq_mode", "ds0_m", "alpha",
+                "seed", "refine_iterations", "host_point_var_m2", "max_message_bytes",
+                "motion_samples", "prior_spread"},
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 read_qlio_key(s, key, n, profile);
+               });
 }
 
 }  // namespace

@@ -19,7 +19,8 @@ struct LioProfile {
   coprocessor::RqResampleConfig resample;       ///< rQ resampling (section `qlio:`)
   coprocessor::AssociationRefineConfig refine;  ///< co-processor re-association (`qlio:`)
   coprocessor::BudgetSelectConfig budget;       ///< MEASUREMENTS byte cap (`qlio:`)
-  int motion_samples = 0;  ///< host's IMU motion samples per POSE_RESPONSE (`qlio:`); 0: none
+  int motion_samples = 0;     ///< host's IMU motion samples per POSE_RESPONSE (`qlio:`); 0: none
+  bool prior_spread = false;  ///< host sends its prior pose covariance (`qlio: prior_spread`)
   /// The split host's point-to-plane variance [m^2]; 0: the central estimator's
   /// laser_point_cov_m2. The split sends ~30x fewer measurements than the central filter uses,
   /// so the central value's inflation for correlated neighbours does not fit it.

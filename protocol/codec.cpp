@@ -47,6 +47,23 @@ std::string motion_error(const PoseResponse& b) {
   return {};
 }
 
+/// Why a POSE_RESPONSE's prior spread is invalid (empty when it is absent or valid): a lower
+/// triangular factor with a finite, positive diagonal and finite entries. Encoder and decoder.
+std::string prior_error(const PoseResponse& b) {
+  if (!b.prior_pose_sqrt_cov) return {};
+  const Matrix6f& L = *b.prior_pose_sqrt_cov;
+  if (!L.allFinite()) return "prior_pose_sqrt_cov has a non-finite value";
+  if (!L.triangularView<Eigen::StrictlyUpper>().toDenseMatrix().isZero(0.0f)) {
+    return "prior_pose_sqrt_cov is not lower triangular";
+  }
+  for (int i = 0; i < 6; ++i) {
+    if (!(L(i, i) > 0.0f)) {
+      return "prior_pose_sqrt_cov diagonal " + std::to_string(i) + " is not positive";
+    }
+  }
+  return {};
+}
+
 // ---------------------------------------------------------------------------------------------
 // Encoding
 
@@ -77,6 +94,15 @@ void write_motion(BitWriter& w, const PoseResponse& b) {
     w.write_u32(s.before_us);
     for (int i = 0; i < 3; ++i) w.write_f32(s.rotation_rad[i]);
     for (int i = 0; i < 3; ++i) w.write_f32(s.translation_m[i]);
+  }
+}
+
+void write_prior(BitWriter& w, const PoseResponse& b) {
+  if (const std::string error = prior_error(b); !error.empty()) reject("POSE_RESPONSE", error);
+  w.write_u8(b.prior_pose_sqrt_cov ? 1 : 0);
+  if (!b.prior_pose_sqrt_cov) return;
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j <= i; ++j) w.write_f32((*b.prior_pose_sqrt_cov)(i, j));
   }
 }
 
@@ -161,6 +187,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           write_pose(w, b.T_prev_k, "POSE_RESPONSE", "T_prev_k");
           write_pose(w, b.T_world_body_prev, "POSE_RESPONSE", "T_world_body_prev");
           write_motion(w, b);
+          write_prior(w, b);
         } else if constexpr (std::is_same_v<T, Measurements>) {
           try {
             validate(params);
@@ -277,6 +304,22 @@ bool read_motion(BodyReader& r, PoseResponse& b) {
     }
   }
   if (const std::string error = motion_error(b); !error.empty()) return r.fail(error);
+  return true;
+}
+
+bool read_prior(BodyReader& r, PoseResponse& b) {
+  uint8_t present = 0;
+  if (!r.u8(present, "prior flag")) return false;
+  if (present > 1) return r.fail("prior flag " + std::to_string(present) + " is not 0 or 1");
+  if (present == 0) return true;
+  Matrix6f L = Matrix6f::Zero();
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      if (!r.f32(L(i, j), "prior_pose_sqrt_cov")) return false;
+    }
+  }
+  b.prior_pose_sqrt_cov = L;
+  if (const std::string error = prior_error(b); !error.empty()) return r.fail(error);
   return true;
 }
 
@@ -430,7 +473,8 @@ std::optional<Body> read_body(BodyReader& r, MessageType type, const QuantizerPa
       PoseResponse b;
       if (!r.stamp(b.t_k, "t_k") || !r.stamp(b.t_prev, "t_prev") ||
           !read_pose(r, b.T_prev_k, "T_prev_k") ||
-          !read_pose(r, b.T_world_body_prev, "T_world_body_prev") || !read_motion(r, b)) {
+          !read_pose(r, b.T_world_body_prev, "T_world_body_prev") || !read_motion(r, b) ||
+          !read_prior(r, b)) {
         return std::nullopt;
       }
       return Body{std::move(b)};
@@ -589,6 +633,7 @@ bool equivalent(const Message& a, const Message& b, double rotation_tol) {
         const T& y = std::get<T>(b.body);
         if constexpr (std::is_same_v<T, PoseResponse>) {
           return x.t_k == y.t_k && x.t_prev == y.t_prev && x.motion == y.motion &&
+                 x.prior_pose_sqrt_cov == y.prior_pose_sqrt_cov &&
                  same_pose(x.T_prev_k, y.T_prev_k, rotation_tol) &&
                  same_pose(x.T_world_body_prev, y.T_world_body_prev, rotation_tol);
         } else if constexpr (std::is_same_v<T, StateUpdate>) {

@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <variant>
@@ -13,8 +14,9 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 3;  ///< 2: POSE_RESPONSE carries intra-scan motion;
-                                                ///< 3: HANDSHAKE carries the residual gate
+inline constexpr uint8_t kProtocolVersion = 4;  ///< 2: POSE_RESPONSE carries intra-scan motion;
+                                                ///< 3: HANDSHAKE carries the residual gate;
+                                                ///< 4: POSE_RESPONSE carries the prior's spread
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -79,6 +81,8 @@ struct PoseRequest {
   bool operator==(const PoseRequest&) const = default;
 };
 
+using Matrix6f = Eigen::Matrix<float, 6, 6>;
+
 /// The most intra-scan motion samples one POSE_RESPONSE carries.
 inline constexpr std::size_t kMaxMotionSamples = 16;
 
@@ -103,6 +107,10 @@ struct PoseResponse {
   Eigen::Isometry3d T_prev_k = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d T_world_body_prev = Eigen::Isometry3d::Identity();
   std::vector<MotionSample> motion;  ///< sorted by time: before_us strictly decreasing
+  /// Optional: the lower-triangular Cholesky factor L (P = L L^T) of the host's prior covariance
+  /// of the body pose at t_k, over [dp_world [m], dtheta [rad]] with the attitude right-perturbed
+  /// (R Exp(dtheta)). f32 on the wire (its 21 lower entries); the diagonal must be > 0 and finite.
+  std::optional<Matrix6f> prior_pose_sqrt_cov;
 };
 
 /// One quantized measurement: residual code and the three point codes (LiDAR frame).

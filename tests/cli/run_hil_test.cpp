@@ -156,7 +156,7 @@ TEST_P(RunHil, ALossyLinkCostsScansNotTheRun) {
   const std::string impair = link.starts_with("canfd")  ? "loss=0.004,seed=3"
                              : link.starts_with("can")  ? "loss=0.0015,seed=3"
                              : link.starts_with("uart") ? "loss=0.03,ber=1e-6,seed=3"
-                                                        : "loss=0.006,ber=1e-6,seed=3";
+                                                        : "loss=0.02,ber=1e-6,seed=3";
   const CliRun run = run_qlio(
       {"run", "--hil", "--link", link, "--source", "bag:" + (data_->path() / "day02.bag").string(),
        "--gt", (data_->path() / "groundtruth.tum").string(), "--profile", "mcd-livox", "--duration",

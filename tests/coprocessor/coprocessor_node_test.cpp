@@ -577,6 +577,39 @@ TEST_F(CoprocessorRoom, MotionSamplesUndistortASweepThatIsNotAtConstantVelocity)
   EXPECT_GT(percentile(constant_velocity, 0.5), 0.01) << "the wobble is visible without samples";
 }
 
+TEST_F(CoprocessorRoom, AHostPriorSpreadRegularizesTheReAssociation) {
+  // Scan 2's prior is 3.7 cm off. Re-association moves the planes' pose towards the truth; a
+  // spread from the host that pins the pose (10 um, 1 urad) keeps them at the prior, as with no
+  // re-association at all. The message is the co-processor's only output, so compare it.
+  const auto scan2_measurements = [&](const CoprocessorConfig& config,
+                                      const std::optional<protocol::Matrix6f>& spread) {
+    Coprocessor node(config);
+    node.on_message(ack());
+    node.on_scan(scan1_);
+    node.on_message(host_message(response1(), 1, params()));
+    node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, 1, params()));
+    node.on_scan(scan2_);
+    protocol::PoseResponse r2 = response2();
+    r2.prior_pose_sqrt_cov = spread;
+    const std::vector<Bytes> out = node.on_message(host_message(r2, 2, params()));
+    EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
+    return out.size() == 1 ? std::get<protocol::Measurements>(decoded(out[0], params()).body)
+                           : protocol::Measurements{};
+  };
+  protocol::Matrix6f pinned = protocol::Matrix6f::Zero();
+  pinned.diagonal() << 1e-5f, 1e-5f, 1e-5f, 1e-6f, 1e-6f, 1e-6f;
+  CoprocessorConfig at_prior = config_;
+  at_prior.refine.iterations = 0;
+  CoprocessorConfig refined = config_;
+  refined.refine.iterations = 5;
+  const protocol::Measurements reference = scan2_measurements(at_prior, std::nullopt);
+  ASSERT_GT(protocol::measurement_count(reference), 100u);
+  EXPECT_EQ(scan2_measurements(refined, pinned), reference);
+  EXPECT_NE(scan2_measurements(refined, std::nullopt), reference) << "re-association matters here";
+  refined.refine.use_host_prior = false;
+  EXPECT_NE(scan2_measurements(refined, pinned), reference) << "the spread ignored when asked";
+}
+
 TEST_F(CoprocessorRoom, UnderACapTheFloatBaselineSendsTheMeasurementsQlioWould) {
   config_.budget.max_message_bytes = 600;  // well below the scan's ~1000 associations
   Coprocessor quantized_node(config_);

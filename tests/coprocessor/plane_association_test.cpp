@@ -323,6 +323,58 @@ TEST_F(PlaneAssociatorRoom, RefinementMovesAnOffsetPriorBackToTheTruePose) {
   EXPECT_LT((held.translation() - T_world_prior.translation()).norm(), 1e-3);
 }
 
+TEST(AssociationRefine, TheHostsPriorCarriesTheObservedCorrectionIntoCorrelatedDirections) {
+  // Only the floor: z, roll and pitch are observed, x, y and yaw are not. The prior is 3 cm too
+  // high, its x error correlated with z (rho 0.8). The oracle is Gaussian conditioning: the
+  // floor measures z almost exactly, so the posterior x moves by P_xz / P_zz dz = 2 x (-3 cm).
+  // With the config's diagonal prior x, y and yaw stay where the prior put them.
+  std::vector<Eigen::Vector3f> floor_map, floor_scan;
+  for (const auto& p : room_points(0.1, 0.0, 0.0, 1)) {
+    if (p.z() == static_cast<float>(kRoomZ0)) floor_map.push_back(p);
+  }
+  LocalMap map;
+  map.add_points(floor_map);
+  const Eigen::Isometry3d T_world_lidar = common::make_pose(
+      common::so3_exp(Eigen::Vector3d(0.0, 0.0, 0.3)), Eigen::Vector3d(1.0, 0.5, kRoomZ0 + 1.5));
+  for (const auto& p : room_points(0.3, 0.1, 0.4, 2)) {
+    if (p.z() == static_cast<float>(kRoomZ0)) {
+      floor_scan.push_back((T_world_lidar.inverse() * p.cast<double>()).cast<float>());
+    }
+  }
+  ASSERT_GT(floor_scan.size(), 100u);
+  Eigen::Isometry3d T_world_prior = T_world_lidar;
+  T_world_prior.translation().z() += 0.03;
+  const Eigen::Isometry3d identity = Eigen::Isometry3d::Identity();
+  constexpr double kSigmaX = 0.05, kSigmaZ = 0.02, kRho = 0.8;
+  Eigen::Matrix<float, 6, 6> L = Eigen::Matrix<float, 6, 6>::Zero();
+  L(0, 0) = static_cast<float>(kSigmaX);
+  L(1, 1) = 0.05f;
+  L(2, 0) = static_cast<float>(kRho * kSigmaZ);
+  L(2, 2) = static_cast<float>(kSigmaZ * std::sqrt(1.0 - kRho * kRho));
+  for (int i = 3; i < 6; ++i) L(i, i) = 0.01f;
+  AssociationRefineConfig config;
+  config.iterations = 5;
+  PlaneAssociator assoc;
+  assoc.reset(floor_scan);
+
+  const Eigen::Isometry3d refined =
+      refine_association_pose(assoc, map, T_world_prior, identity, config, L);
+  const Eigen::Vector3d dp = refined.translation() - T_world_prior.translation();
+  EXPECT_NEAR(dp.z(), -0.03, 5e-4);
+  EXPECT_NEAR(dp.x(), kRho * kSigmaX / kSigmaZ * dp.z(), 5e-4);  // -6 cm
+  EXPECT_NEAR(dp.y(), 0.0, 5e-4);
+  EXPECT_LT(common::so3_log(T_world_lidar.linear().transpose() * refined.linear()).norm(), 1e-4);
+
+  const Eigen::Isometry3d diagonal =
+      refine_association_pose(assoc, map, T_world_prior, identity, config);
+  const Eigen::Vector3d dp_diagonal = diagonal.translation() - T_world_prior.translation();
+  EXPECT_NEAR(dp_diagonal.z(), -0.03, 5e-4);
+  EXPECT_NEAR(dp_diagonal.x(), 0.0, 5e-4);
+  config.use_host_prior = false;  // the switch: the factor is ignored
+  EXPECT_TRUE(refine_association_pose(assoc, map, T_world_prior, identity, config, L)
+                  .isApprox(diagonal, 1e-12));
+}
+
 TEST_F(PlaneAssociatorRoom, FailedNeighbourTestStaysRejectedUntilTheNextSearch) {
   AssociationConfig config;
   config.max_neighbor_dist2_m2 = 0.5;

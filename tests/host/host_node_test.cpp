@@ -400,6 +400,56 @@ TEST_F(HostNodeFlow, MotionSamplesAreTheImuPosesInsideTheSweepRelativeToThePrior
   }
 }
 
+TEST_F(HostNodeFlow, ThePriorSpreadIsTheFactorOfThePriorsPoseCovariance) {
+  const Stamp t1 = imu_stamp(120).plus_ns(1'000'000), t2 = imu_stamp(160);
+  {
+    HostNode node(config_);  // off by default: no spread
+    node.on_message(handshake());
+    feed(node, 0, 100);
+    node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
+    const std::vector<Bytes> out = feed(node, 101, 121);
+    ASSERT_EQ(out.size(), 1u);
+    EXPECT_FALSE(
+        std::get<protocol::PoseResponse>(decoded(out[0], params_).body).prior_pose_sqrt_cov);
+  }
+  config_.send_prior_spread = true;
+  HostNode node(config_);
+  node.on_message(handshake());
+  feed(node, 0, 100);
+  node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
+  std::vector<Bytes> out = feed(node, 101, 121);
+  ASSERT_EQ(out.size(), 1u);
+  const auto response1 = std::get<protocol::PoseResponse>(decoded(out[0], params_).body);
+  node.on_message(coprocessor_message(protocol::PoseRequest{t2}, 2, params_));
+  feed(node, 122, 170);
+  const protocol::Measurements meas1 = measurements(t1);
+  out = node.on_message(coprocessor_message(meas1, 1, params_));
+  ASSERT_EQ(out.size(), 2u);
+  const auto response2 = std::get<protocol::PoseResponse>(decoded(out[1], params_).body);
+
+  // The oracle: an estimator fed the same samples, stopped at t1 (and at t2 after the update).
+  Estimator e(config_.estimator);
+  for (int i = 0; i <= 120; ++i) e.add_imu(imu_sample(i));
+  e.propagate_to(t1, imu_sample(121));
+  const Matrix6d P1 = e.belief().P.block<6, 6>(kPos, kPos);
+  e.apply_update([&](Belief& belief) {
+    return quantized_update(belief, dequantize_measurements(meas1, params_, body_lidar()),
+                            config_.update);
+  });
+  for (int i = 121; i <= 160; ++i) e.add_imu(imu_sample(i));
+  e.propagate_to(t2, imu_sample(161));
+  const Matrix6d P2 = e.belief().P.block<6, 6>(kPos, kPos);
+  for (const auto& [response, P] : {std::pair{response1, P1}, std::pair{response2, P2}}) {
+    ASSERT_TRUE(response.prior_pose_sqrt_cov);
+    const Matrix6d L = response.prior_pose_sqrt_cov->cast<double>();
+    EXPECT_TRUE(L.isLowerTriangular(0.0));
+    // f32 entries: L L^T matches P to a few f32 ulps of its largest entry.
+    EXPECT_LT((L * L.transpose() - P).cwiseAbs().maxCoeff(), 1e-6 * P.cwiseAbs().maxCoeff());
+  }
+  // The update shrank the pose covariance that the second response carries.
+  EXPECT_LT(P2.trace(), 0.5 * P1.trace());
+}
+
 TEST_F(HostNodeFlow, ARequestOlderThanTheLastUpdateIsAnsweredAndItsMeasurementsRefused) {
   HostNode node(config_);
   node.on_message(handshake());

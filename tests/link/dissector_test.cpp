@@ -107,6 +107,13 @@ std::vector<Sent> conversation() {
   response.T_world_body_prev = yaw_pose(0.0, {10.0, 20.0, -5.0});
   response.motion = {{60'000, {0.f, 0.f, 0.25f}, {-0.5f, 0.f, 0.f}},
                      {30'000, {0.f, 0.f, 0.125f}, {-0.25f, 0.f, 0.f}}};
+  protocol::Matrix6f L = protocol::Matrix6f::Zero();  // i + 1 on the diagonal, j / 4 - 1/2 below
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      L(i, j) = i == j ? static_cast<float>(i + 1) : 0.25f * static_cast<float>(j) - 0.5f;
+    }
+  }
+  response.prior_pose_sqrt_cov = L;
   protocol::StateUpdate state;
   state.t_k = common::Stamp::from_ns(kTkNs);
   state.T_world_body = yaw_pose(-kYawRad, {1.5, 2.5, 3.5});
@@ -153,6 +160,8 @@ const std::vector<std::string> kFields = {
     "qlio.motion.before_us",
     "qlio.motion.r_z",
     "qlio.motion.t_x",
+    "qlio.prior.present",
+    "qlio.prior.l",
     "qlio.meas.group_count",
     "qlio.meas.group.key",
     "qlio.meas.group.members",
@@ -219,6 +228,9 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[2].at("qlio.motion.before_us"), "60000,30000");
   EXPECT_EQ(r[2].at("qlio.motion.r_z"), "0.25,0.125");
   EXPECT_EQ(r[2].at("qlio.motion.t_x"), "-0.5,-0.25");
+  EXPECT_EQ(r[2].at("qlio.prior.present"), "1");
+  EXPECT_EQ(r[2].at("qlio.prior.l"),
+            "1,-0.5,2,-0.5,-0.25,3,-0.5,-0.25,0,4,-0.5,-0.25,0,0.25,5,-0.5,-0.25,0,0.25,0.5,6");
   // MEASUREMENTS: decoded with the HANDSHAKE's widths (frame of the handshake named).
   EXPECT_EQ(r[3].at("qlio.t_k"), "1000");
   EXPECT_EQ(r[3].at("qlio.meas.group_count"), "2");
@@ -517,6 +529,10 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
   std::vector<uint8_t> trailing = sent[1].bytes;
   trailing.push_back(0xAA);
   trailing.push_back(0xBB);
+  std::vector<uint8_t> bad_prior = sent[2].bytes;  // POSE_RESPONSE with two motion samples
+  const std::size_t l22 = 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 4 * 5;  // L(2, 2), the 6th entry
+  ASSERT_LT(l22, bad_prior.size());
+  bad_prior[l22] |= 0x80;  // 3 -> -3
   const std::string path = scratch.file("bad.pcapng");
   {
     PcapngWriter writer(path);
@@ -531,10 +547,12 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
     put(test::reference_uart_frame(trailing));
     put({0x05, 0x11, 0x22, 0x00});  // code 5 needs 4 more bytes
     writer.write_packet(iface, kT0Ns, std::vector<uint8_t>{1, 1, 0, 0, 0, 0, 0, 9});  // length
+    put(test::reference_uart_frame(bad_prior));
   }
   const std::vector<Record> r =
       dissect(scratch, path, {"qlio.type", "_ws.expert.message", "qlio.trailing"}, "");
-  ASSERT_EQ(r.size(), 5u);
+  ASSERT_EQ(r.size(), 6u);
+  EXPECT_EQ(r[5].at("_ws.expert.message"), "prior_pose_sqrt_cov diagonal 2 is not positive");
   EXPECT_EQ(r[0].at("_ws.expert.message"), "");
   EXPECT_EQ(r[1].at("_ws.expert.message"), "MEASUREMENTS: group 1 truncated in the key");
   EXPECT_EQ(r[2].at("_ws.expert.message"), "2 trailing bytes");

@@ -55,6 +55,7 @@ LinkedRunConfig livox_config(RunMode mode, const std::string& link) {
   const LioProfile profile = load_lio_profile("mcd-livox");
   LinkedRunConfig c = linked_run_config(profile, mode);
   c.refine = {};  // the paper's single association: these runs are about the link, not accuracy
+  c.prior_spread = false;  // which the host's covariance would not change
   c.link = sim_link::parse_link_spec(link);
   c.measured_compute = false;
   return c;

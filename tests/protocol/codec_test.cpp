@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x03, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v3, MEASUREMENTS, seq, scan 7
+    0x04, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v4, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x03, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x04, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -83,7 +83,7 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   p.encoding = MeasurementEncoding::kFloat32;
   p.r_gate_m = 0.1;
   const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
-  EXPECT_EQ(bytes, (Bytes{0x03, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+  EXPECT_EQ(bytes, (Bytes{0x04, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
                           0x0C, 0x03, 0x02,                                // l_p l_n l_z
                           0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
                           0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
@@ -115,6 +115,11 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   response.T_world_body_prev = pose(3.0, {0, -1, 0.2}, {10, 20, -3});  // w < 0 case
   response.motion = {{75'000, {0.01f, -0.02f, 0.003f}, {-0.9f, 0.01f, 0.f}},
                      {25'000, {0.001f, 0.f, -1e-4f}, {-0.3f, 0.f, 1e-3f}}};
+  Matrix6f L = Matrix6f::Zero();
+  for (int i = 0; i < 6; ++i) {
+    for (int j = 0; j <= i; ++j) L(i, j) = i == j ? 1e-3f * static_cast<float>(i + 1) : -1e-5f * j;
+  }
+  response.prior_pose_sqrt_cov = L;
   StateUpdate update{common::Stamp{5}, pose(-2.0, {1, 0, 0}, {1e5, -1e-7, 0})};
   ScanData scan{common::Stamp{100}, common::Stamp{200}, ScanCodec::kDraco, {9, 8, 7}};
   Measurements floats;
@@ -132,8 +137,8 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   const Case cases[] = {
       {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 2},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
-      {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28},
-      {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1},
+      {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 21 * 4},
+      {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1 + 1},
       {make(tiny_measurements()), tiny_params(), 26},
       {make(floats), float_params, 8 + 12 + 2 * 28},
       {make(Measurements{common::Stamp{3}, {}, {}}), {}, 8 + 10},
@@ -157,6 +162,10 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
   expect_same_pose(response.T_prev_k, got.T_prev_k);
   expect_same_pose(response.T_world_body_prev, got.T_world_body_prev);
   EXPECT_EQ(got.motion, response.motion);  // f32 both ways: exact
+  ASSERT_TRUE(got.prior_pose_sqrt_cov);
+  EXPECT_EQ(*got.prior_pose_sqrt_cov, L);  // f32 both ways, the zero upper part implied
+  EXPECT_FALSE(std::get<PoseResponse>(decode(encode(make(PoseResponse{}), {}), {}).message->body)
+                   .prior_pose_sqrt_cov);
   // the quaternion goes out with w >= 0
   BitReader r(std::span<const uint8_t>(bytes).subspan(24 + 56));
   EXPECT_GE(*r.read_f64(), 0.0);
@@ -170,6 +179,7 @@ TEST(Codec, EveryTruncationAndEveryAppendedByteIsRejected) {
   PoseResponse with_motion;
   with_motion.t_k = common::Stamp{100'000'000};
   with_motion.motion = {{60'000, {0.1f, 0.f, 0.f}, {1.f, 2.f, 3.f}}};
+  with_motion.prior_pose_sqrt_cov = Matrix6f::Identity();
   const std::pair<Message, QuantizerParams> cases[] = {
       {make(Handshake{}), {}},
       {make(PoseRequest{common::Stamp{1}}), {}},
@@ -216,11 +226,13 @@ TEST(Codec, TruncationErrorsNameTheField) {
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
   bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 3)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 4)");
   bytes[0] = 2;  // version 2 had no residual gate in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 3)");
-  bytes[0] = 4;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 3)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 4)");
+  bytes[0] = 3;  // version 3 had no prior spread in POSE_RESPONSE
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 4)");
+  bytes[0] = 5;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 5 (expected 4)");
   for (uint8_t type : {0, 8, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;
@@ -370,6 +382,44 @@ TEST(Codec, RejectsMotionSamplesOutsideTheSweepOutOfOrderOrNotFinite) {
   EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
   bad = PoseResponse{};  // t_prev = t_k: no room for a sample
   bad.motion = {{1, {}, {}}};
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+}
+
+TEST(Codec, RejectsAPriorSpreadThatIsNotACholeskyFactor) {
+  PoseResponse response;
+  response.prior_pose_sqrt_cov = 0.01f * Matrix6f::Identity();
+  const Bytes good = encode(make(response), {});
+  ASSERT_TRUE(decode(good, {}));
+  constexpr std::size_t kFlag = 8 + 16 + 2 * 56 + 1;  // after an empty motion list
+  ASSERT_EQ(good.size(), kFlag + 1 + 21 * 4);
+  // L's lower triangle row by row: L(i, i) is entry i (i + 3) / 2.
+  const auto with_f32 = [&](int entry, uint32_t bits) {
+    Bytes b = good;
+    for (int i = 0; i < 4; ++i)
+      b[kFlag + 1 + 4 * entry + i] = static_cast<uint8_t>(bits >> (24 - 8 * i));
+    return b;
+  };
+  EXPECT_EQ(decode_error(with_f32(0, 0x00000000), {}),  // L(0, 0) = 0
+            "POSE_RESPONSE: prior_pose_sqrt_cov diagonal 0 is not positive");
+  EXPECT_EQ(decode_error(with_f32(20, 0xBC23D70A), {}),  // L(5, 5) = -0.01
+            "POSE_RESPONSE: prior_pose_sqrt_cov diagonal 5 is not positive");
+  EXPECT_EQ(decode_error(with_f32(7, 0x7FC00000), {}),  // L(3, 1) = NaN
+            "POSE_RESPONSE: prior_pose_sqrt_cov has a non-finite value");
+  EXPECT_TRUE(decode(with_f32(7, 0x3F800000), {}));  // L(3, 1) = 1: any off-diagonal value
+  Bytes flag = good;
+  flag[kFlag] = 2;
+  EXPECT_EQ(decode_error(flag, {}), "POSE_RESPONSE: prior flag 2 is not 0 or 1");
+  flag[kFlag] = 0;  // absent, but 84 bytes follow
+  EXPECT_THAT(decode_error(flag, {}), HasSubstr("trailing"));
+  // The encoder refuses what the decoder rejects, and an upper-triangle entry.
+  PoseResponse bad = response;
+  (*bad.prior_pose_sqrt_cov)(2, 2) = 0.f;
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+  bad = response;
+  (*bad.prior_pose_sqrt_cov)(0, 4) = 1e-6f;
+  EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
+  bad = response;
+  (*bad.prior_pose_sqrt_cov)(4, 0) = std::numeric_limits<float>::infinity();
   EXPECT_THROW(encode(make(bad), {}), std::invalid_argument);
 }
 
