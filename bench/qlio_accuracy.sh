@@ -61,7 +61,7 @@ if [ "${#cases[@]}" -gt 0 ]; then
   printf "%s\n" "${cases[@]}" | xargs -P "$jobs" -I{} bash -c 'run_case "$@"' _ {}
 fi
 python3 - "$out" "${noise_seeds[*]}" "${profiles[*]}" "${sequences[@]}" <<'PY'
-import json, os, sys
+import json, math, os, sys
 out, noises, profiles, seqs = sys.argv[1], sys.argv[2].split(), sys.argv[3].split(), sys.argv[4:]
 sensors = {"mcd-ouster": "OS1-128", "mcd-livox": "Mid-70"}
 def load(mode, seq, profile, noise="0"):
@@ -105,11 +105,22 @@ if len(noises) > 1:
         if not run or run.get("diverged") or not run.get("accuracy"):
             return float("inf")
         return run["accuracy"]["ate_trans_rmse_m"]
+    def spread(c, q):
+        # One standard error of the ratio of the means, as a factor (delta method on the log,
+        # with the pairing: both sides of a realization share its noise).
+        n = len(c)
+        if n < 2 or not all(map(math.isfinite, c + q)):
+            return float("nan")
+        mc, mq = sum(c) / n, sum(q) / n
+        var = lambda a, b, ma, mb: sum((x - ma) * (y - mb) for x, y in zip(a, b)) / (n - 1)
+        v = var(q, q, mq, mq) / mq**2 + var(c, c, mc, mc) / mc**2 - 2 * var(c, q, mc, mq) / (mc * mq)
+        return math.exp(math.sqrt(max(v, 0.0) / n))
     print(f"\nOver the noise realizations {' '.join(noises)}: mean ATE of each side, the ratio "
-          "of the means, and the realizations whose own ratio is within 1.05x.\n")
-    print("| sequence | sensor | central mean ATE m | QLIO mean ATE m | ratio of means | "
+          "of the means with one standard error (x/ a factor), and the realizations whose own "
+          "ratio is within 1.05x.\n")
+    print("| sequence | sensor | central mean ATE m | QLIO mean ATE m | ratio of means | x/ 1 SE | "
           "ratio per realization | within 1.05x |")
-    print("|---|---|---:|---:|---:|---|---:|")
+    print("|---|---|---:|---:|---:|---:|---|---:|")
     means = {}
     for seq, profile, sensor in cases():
         c = [ate(load("central", seq, profile, n)) for n in noises]
@@ -118,7 +129,8 @@ if len(noises) > 1:
         r = (sum(q) / len(q)) / (sum(c) / len(c))
         means.setdefault(sensor, []).append(r)
         print(f"| {seq} | {sensor} | {sum(c) / len(c):.4f} | {sum(q) / len(q):.4f} | {r:.2f} | "
-              f"{' '.join(f'{x:.2f}' for x in rs)} | {sum(1 for x in rs if x <= 1.05)}/{len(rs)} |")
+              f"{spread(c, q):.2f} | {' '.join(f'{x:.2f}' for x in rs)} | "
+              f"{sum(1 for x in rs if x <= 1.05)}/{len(rs)} |")
     summarize(means, "ratio of mean ATE", "sequences ")
 PY
 [ "$bench_cleanup" = 1 ] && rm -rf "$out"

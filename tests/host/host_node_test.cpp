@@ -159,6 +159,48 @@ class HostNodeFlow : public ::testing::Test {
     return out;
   }
 
+  /// Scan 1 ends at t1_ (between IMU samples 120 and 121), scan 2 at t2_ (sample 160).
+  const Stamp t1_ = imu_stamp(120).plus_ns(1'000'000), t2_ = imu_stamp(160);
+
+  /// Two scans through a linked node: both requested, scan 1's POSE_RESPONSE, scan 1's
+  /// measurements(t1_) (STATE_UPDATE, then scan 2's POSE_RESPONSE).
+  struct TwoScans {
+    protocol::PoseResponse response1, response2;
+    protocol::Measurements measurements1;
+  };
+  TwoScans two_scans(HostNode& node) {
+    TwoScans scans;
+    node.on_message(handshake());
+    EXPECT_EQ(feed(node, 0, 100).size(), 1u);
+    node.on_message(coprocessor_message(protocol::PoseRequest{t1_}, 1, params_));
+    std::vector<Bytes> out = feed(node, 101, 121);
+    EXPECT_EQ(out.size(), 1u);
+    scans.response1 = std::get<protocol::PoseResponse>(decoded(out.at(0), params_).body);
+    node.on_message(coprocessor_message(protocol::PoseRequest{t2_}, 2, params_));
+    feed(node, 122, 170);
+    scans.measurements1 = measurements(t1_);
+    out = node.on_message(coprocessor_message(scans.measurements1, 1, params_));
+    EXPECT_EQ(out.size(), 2u);
+    scans.response2 = std::get<protocol::PoseResponse>(decoded(out.at(1), params_).body);
+    return scans;
+  }
+
+  /// The oracle for two_scans: an Estimator fed the same samples, stopped at t1_ and (with
+  /// `update`) updated there with measurements(t1_).
+  Estimator oracle_at_t1(bool update) const {
+    Estimator e(config_.estimator);
+    for (int i = 0; i <= 120; ++i) e.add_imu(imu_sample(i));
+    e.propagate_to(t1_, imu_sample(121));
+    if (update) {
+      e.apply_update([&](Belief& belief) {
+        return quantized_update(belief,
+                                dequantize_measurements(measurements(t1_), params_, body_lidar()),
+                                config_.update);
+      });
+    }
+    return e;
+  }
+
   /// A quantized scan: three buckets (normals near x, y and z), 20 members each around the body,
   /// residual codes off zero, so that the update moves the pose.
   protocol::Measurements measurements(Stamp t_k) const {
@@ -354,44 +396,27 @@ TEST_F(HostNodeFlow, MotionSamplesAreTheImuPosesInsideTheSweepRelativeToThePrior
   EXPECT_THROW(HostNode{config_}, std::invalid_argument) << "at most kMaxMotionSamples";
   config_.motion_samples = 4;
   HostNode node(config_);
-  node.on_message(handshake());
-  ASSERT_EQ(feed(node, 0, 100).size(), 1u);
-  const Stamp t1 = imu_stamp(120).plus_ns(1'000'000), t2 = imu_stamp(160);
-  node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
-  std::vector<Bytes> out = feed(node, 101, 121);
-  ASSERT_EQ(out.size(), 1u);
-  EXPECT_TRUE(std::get<protocol::PoseResponse>(decoded(out[0], params_).body).motion.empty())
-      << "the first scan has no sweep start";
-  node.on_message(coprocessor_message(protocol::PoseRequest{t2}, 2, params_));
-  feed(node, 122, 170);
-  const protocol::Measurements meas1 = measurements(t1);
-  out = node.on_message(coprocessor_message(meas1, 1, params_));
-  ASSERT_EQ(out.size(), 2u);
-  const auto response2 = std::get<protocol::PoseResponse>(decoded(out[1], params_).body);
-  ASSERT_EQ(response2.t_prev, t1);
+  const TwoScans scans = two_scans(node);
+  EXPECT_TRUE(scans.response1.motion.empty()) << "the first scan has no sweep start";
+  const protocol::PoseResponse& response2 = scans.response2;
+  ASSERT_EQ(response2.t_prev, t1_);
   ASSERT_EQ(response2.motion.size(), 4u);
   const Eigen::Isometry3d T_world_body_k = response2.T_world_body_prev * response2.T_prev_k;
 
   // The oracle: an estimator fed the same samples, updated at t1, stopped at each sample's time.
   const auto pose_at = [&](Stamp t) {
-    Estimator e(config_.estimator);
-    for (int i = 0; i <= 120; ++i) e.add_imu(imu_sample(i));
-    e.propagate_to(t1, imu_sample(121));
-    e.apply_update([&](Belief& belief) {
-      return quantized_update(belief, dequantize_measurements(meas1, params_, body_lidar()),
-                              config_.update);
-    });
+    Estimator e = oracle_at_t1(true);
     int i = 121;
     for (; imu_stamp(i) <= t; ++i) e.add_imu(imu_sample(i));
     e.propagate_to(t, imu_sample(i));
     return e.belief().x.T_world_body();
   };
-  const int64_t span_us = (t2.ns - t1.ns) / 1000;
+  const int64_t span_us = (t2_.ns - t1_.ns) / 1000;
   for (int j = 0; j < 4; ++j) {
     const protocol::MotionSample& s = response2.motion[j];
     EXPECT_EQ(s.before_us, static_cast<uint32_t>(span_us * (4 - j) / 5)) << "evenly spaced";
     const Eigen::Isometry3d T_k_body =
-        T_world_body_k.inverse() * pose_at(t2.plus_ns(-int64_t{s.before_us} * 1000));
+        T_world_body_k.inverse() * pose_at(t2_.plus_ns(-int64_t{s.before_us} * 1000));
     EXPECT_LT((s.rotation_rad.cast<double>() - common::so3_log(T_k_body.linear())).norm(), 1e-6)
         << j;
     EXPECT_LT((s.translation_m.cast<double>() - T_k_body.translation()).norm(), 1e-6) << j;
@@ -401,45 +426,23 @@ TEST_F(HostNodeFlow, MotionSamplesAreTheImuPosesInsideTheSweepRelativeToThePrior
 }
 
 TEST_F(HostNodeFlow, ThePriorSpreadIsTheFactorOfThePriorsPoseCovariance) {
-  const Stamp t1 = imu_stamp(120).plus_ns(1'000'000), t2 = imu_stamp(160);
   {
     HostNode node(config_);  // off by default: no spread
-    node.on_message(handshake());
-    feed(node, 0, 100);
-    node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
-    const std::vector<Bytes> out = feed(node, 101, 121);
-    ASSERT_EQ(out.size(), 1u);
-    EXPECT_FALSE(
-        std::get<protocol::PoseResponse>(decoded(out[0], params_).body).prior_pose_sqrt_cov);
+    const TwoScans scans = two_scans(node);
+    EXPECT_FALSE(scans.response1.prior_pose_sqrt_cov);
+    EXPECT_FALSE(scans.response2.prior_pose_sqrt_cov);
   }
   config_.send_prior_spread = true;
   HostNode node(config_);
-  node.on_message(handshake());
-  feed(node, 0, 100);
-  node.on_message(coprocessor_message(protocol::PoseRequest{t1}, 1, params_));
-  std::vector<Bytes> out = feed(node, 101, 121);
-  ASSERT_EQ(out.size(), 1u);
-  const auto response1 = std::get<protocol::PoseResponse>(decoded(out[0], params_).body);
-  node.on_message(coprocessor_message(protocol::PoseRequest{t2}, 2, params_));
-  feed(node, 122, 170);
-  const protocol::Measurements meas1 = measurements(t1);
-  out = node.on_message(coprocessor_message(meas1, 1, params_));
-  ASSERT_EQ(out.size(), 2u);
-  const auto response2 = std::get<protocol::PoseResponse>(decoded(out[1], params_).body);
-
+  const TwoScans scans = two_scans(node);
   // The oracle: an estimator fed the same samples, stopped at t1 (and at t2 after the update).
-  Estimator e(config_.estimator);
-  for (int i = 0; i <= 120; ++i) e.add_imu(imu_sample(i));
-  e.propagate_to(t1, imu_sample(121));
-  const Matrix6d P1 = e.belief().P.block<6, 6>(kPos, kPos);
-  e.apply_update([&](Belief& belief) {
-    return quantized_update(belief, dequantize_measurements(meas1, params_, body_lidar()),
-                            config_.update);
-  });
+  const Matrix6d P1 = oracle_at_t1(false).belief().P.block<6, 6>(kPos, kPos);
+  Estimator e = oracle_at_t1(true);
   for (int i = 121; i <= 160; ++i) e.add_imu(imu_sample(i));
-  e.propagate_to(t2, imu_sample(161));
+  e.propagate_to(t2_, imu_sample(161));
   const Matrix6d P2 = e.belief().P.block<6, 6>(kPos, kPos);
-  for (const auto& [response, P] : {std::pair{response1, P1}, std::pair{response2, P2}}) {
+  for (const auto& [response, P] :
+       {std::pair{scans.response1, P1}, std::pair{scans.response2, P2}}) {
     ASSERT_TRUE(response.prior_pose_sqrt_cov);
     const Matrix6d L = response.prior_pose_sqrt_cov->cast<double>();
     EXPECT_TRUE(L.isLowerTriangular(0.0));
