@@ -18,13 +18,14 @@ Eigen::Isometry3d retract(const Eigen::Isometry3d& T_prior, const Vector6d& delt
 }
 
 /// The prior information matrix W = P^-1: (L L^T)^-1 from the host's factor, else the config's
-/// diagonal.
+/// diagonal (also when the factor, valid on the wire, is so ill-conditioned that W overflows).
 Matrix6d prior_information(const AssociationRefineConfig& config,
                            const std::optional<Eigen::Matrix<float, 6, 6>>& prior_sqrt_cov) {
   if (prior_sqrt_cov && config.use_host_prior) {
     const Matrix6d L_inv =
         prior_sqrt_cov->cast<double>().triangularView<Eigen::Lower>().solve(Matrix6d::Identity());
-    return L_inv.transpose() * L_inv;
+    const Matrix6d W = L_inv.transpose() * L_inv;
+    if (W.allFinite()) return W;
   }
   Matrix6d W = Matrix6d::Zero();
   W.diagonal().head<3>().setConstant(1.0 / (config.prior_sigma_m * config.prior_sigma_m));
@@ -54,6 +55,7 @@ Eigen::Isometry3d refine_association_pose(
       b.noalias() += point_info * row.H.transpose() * row.residual_m;
     }
     const Vector6d step = -A.ldlt().solve(b);
+    if (!step.allFinite()) break;
     delta += step;
     if (step.head<3>().norm() < config.convergence_m &&
         step.tail<3>().norm() < config.convergence_m) {

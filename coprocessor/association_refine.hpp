@@ -26,7 +26,8 @@ struct AssociationRefineConfig {
 /// prior itself when iterations is 0 or no point associates. prior_sqrt_cov (the lower Cholesky
 /// factor of the prior's [dp, dtheta] covariance, as POSE_RESPONSE carries it), when given and
 /// config.use_host_prior, replaces the config's diagonal prior: the steps are then those of the
-/// host's iterated update on the pose (whose measurements depend on the pose alone).
+/// host's iterated update on the pose (whose measurements depend on the pose alone). A factor
+/// whose inverse overflows falls back to the diagonal prior; a non-finite step ends the steps.
 Eigen::Isometry3d refine_association_pose(
     PlaneAssociator& associator, const LocalMap& map, const Eigen::Isometry3d& T_world_body_prior,
     const Eigen::Isometry3d& T_body_lidar, const AssociationRefineConfig& config,

@@ -370,6 +370,15 @@ TEST(AssociationRefine, TheHostsPriorCarriesTheObservedCorrectionIntoCorrelatedD
   const Eigen::Vector3d dp_diagonal = diagonal.translation() - T_world_prior.translation();
   EXPECT_NEAR(dp_diagonal.z(), -0.03, 5e-4);
   EXPECT_NEAR(dp_diagonal.x(), 0.0, 5e-4);
+  // A factor the decoder accepts (finite, positive diagonal) whose inverse overflows a double
+  // falls back to the diagonal prior instead of stepping to NaN.
+  Eigen::Matrix<float, 6, 6> extreme = Eigen::Matrix<float, 6, 6>::Zero();
+  for (int i = 0; i < 6; ++i) extreme(i, i) = 1e-38f;
+  for (int i = 1; i < 6; ++i) extreme(i, i - 1) = 3e38f;
+  const Eigen::Isometry3d fallback =
+      refine_association_pose(assoc, map, T_world_prior, identity, config, extreme);
+  EXPECT_TRUE(fallback.matrix().allFinite());
+  EXPECT_TRUE(fallback.isApprox(diagonal, 1e-12));
   config.use_host_prior = false;  // the switch: the factor is ignored
   EXPECT_TRUE(refine_association_pose(assoc, map, T_world_prior, identity, config, L)
                   .isApprox(diagonal, 1e-12));
