@@ -242,8 +242,9 @@ class CoprocessorRoom : public ::testing::Test {
   }
 
   /// Links, runs scan 1 through (empty map) and its state update, sends scan 2 and its pose
-  /// response; returns scan 2's MEASUREMENTS message.
-  protocol::Message run_two_scans(Coprocessor& node) {
+  /// response (response2(), or `pose2`); returns scan 2's MEASUREMENTS message.
+  protocol::Message run_two_scans(Coprocessor& node) { return run_two_scans(node, response2()); }
+  protocol::Message run_two_scans(Coprocessor& node, const protocol::PoseResponse& pose2) {
     node.on_message(ack());
     EXPECT_TRUE(node.linked());
     EXPECT_EQ(node.on_scan(scan1_).size(), 1u);
@@ -252,7 +253,7 @@ class CoprocessorRoom : public ::testing::Test {
         node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, 1, params())).empty());
     EXPECT_EQ(node.take_reports().size(), 1u) << "scan 1";
     EXPECT_EQ(node.on_scan(scan2_).size(), 1u);
-    const std::vector<Bytes> out = node.on_message(host_message(response2(), 2, params()));
+    const std::vector<Bytes> out = node.on_message(host_message(pose2, 2, params()));
     EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
     if (out.size() != 1) throw std::runtime_error("no MEASUREMENTS for scan 2");
     return decoded(out.front(), params());
@@ -584,17 +585,9 @@ TEST_F(CoprocessorRoom, AHostPriorSpreadRegularizesTheReAssociation) {
   const auto scan2_measurements = [&](const CoprocessorConfig& config,
                                       const std::optional<protocol::Matrix6f>& spread) {
     Coprocessor node(config);
-    node.on_message(ack());
-    node.on_scan(scan1_);
-    node.on_message(host_message(response1(), 1, params()));
-    node.on_message(host_message(protocol::StateUpdate{kT1, T1_}, 1, params()));
-    node.on_scan(scan2_);
     protocol::PoseResponse r2 = response2();
     r2.prior_pose_sqrt_cov = spread;
-    const std::vector<Bytes> out = node.on_message(host_message(r2, 2, params()));
-    EXPECT_EQ(node.rejected_messages(), 0) << node.last_error();
-    return out.size() == 1 ? std::get<protocol::Measurements>(decoded(out[0], params()).body)
-                           : protocol::Measurements{};
+    return std::get<protocol::Measurements>(run_two_scans(node, r2).body);
   };
   protocol::Matrix6f pinned = protocol::Matrix6f::Zero();
   pinned.diagonal() << 1e-5f, 1e-5f, 1e-5f, 1e-6f, 1e-6f, 1e-6f;

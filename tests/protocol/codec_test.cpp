@@ -338,6 +338,12 @@ TEST(Codec, RejectsNonFiniteFloatsAndBadQuaternions) {
   EXPECT_EQ(decode_error(s, {}), "STATE_UPDATE: T_world_body has a non-finite value");
 }
 
+/// `bytes` with the big-endian u32 (or f32 bit pattern) `v` written at `offset`.
+Bytes with_u32_at(Bytes bytes, std::size_t offset, uint32_t v) {
+  for (int i = 0; i < 4; ++i) bytes.at(offset + i) = static_cast<uint8_t>(v >> (24 - 8 * i));
+  return bytes;
+}
+
 TEST(Codec, RejectsMotionSamplesOutsideTheSweepOutOfOrderOrNotFinite) {
   PoseResponse response;
   response.t_k = common::Stamp{1'000'000'000};
@@ -348,9 +354,7 @@ TEST(Codec, RejectsMotionSamplesOutsideTheSweepOutOfOrderOrNotFinite) {
   ASSERT_TRUE(decode(good, {}));
   constexpr std::size_t kFirst = 8 + 16 + 2 * 56 + 1;  // sample 0's before_us
   const auto with_u32 = [&](std::size_t offset, uint32_t v) {
-    Bytes b = good;
-    for (int i = 0; i < 4; ++i) b[offset + i] = static_cast<uint8_t>(v >> (24 - 8 * i));
-    return b;
+    return with_u32_at(good, offset, v);
   };
   EXPECT_EQ(decode_error(with_u32(kFirst, 100'000), {}),
             "POSE_RESPONSE: motion sample 0 is not inside (t_prev, t_k)");
@@ -394,10 +398,7 @@ TEST(Codec, RejectsAPriorSpreadThatIsNotACholeskyFactor) {
   ASSERT_EQ(good.size(), kFlag + 1 + 21 * 4);
   // L's lower triangle row by row: L(i, i) is entry i (i + 3) / 2.
   const auto with_f32 = [&](int entry, uint32_t bits) {
-    Bytes b = good;
-    for (int i = 0; i < 4; ++i)
-      b[kFlag + 1 + 4 * entry + i] = static_cast<uint8_t>(bits >> (24 - 8 * i));
-    return b;
+    return with_u32_at(good, kFlag + 1 + 4 * entry, bits);
   };
   EXPECT_EQ(decode_error(with_f32(0, 0x00000000), {}),  // L(0, 0) = 0
             "POSE_RESPONSE: prior_pose_sqrt_cov diagonal 0 is not positive");
