@@ -34,12 +34,12 @@ class TempDir {
   std::filesystem::path path_;
 };
 
-/// A fresh file path in a directory named after the running test (tests may run in parallel).
+/// A fresh file path in a directory named after the running test (tests may run in parallel),
+/// inside this process's scratch directory, removed with everything in it when the process exits.
 inline std::filesystem::path scratch_path(const std::string& prefix, const std::string& file_name) {
+  static const TempDir root;
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const std::filesystem::path dir =
-      std::filesystem::path(::testing::TempDir()) /
-      (prefix + "_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
+  const std::filesystem::path dir = root.path() / (prefix + "_" + std::string(info->name()));
   std::filesystem::create_directories(dir);
   return dir / file_name;
 }
