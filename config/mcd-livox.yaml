@@ -47,7 +47,8 @@ qlio:
   l_z: 2                   # bits per residual
   r_max_m: 200.0           # point range (-r_max, r_max)
   r_thr_m: 0.04            # residual quantizer range: l_z = 2 cells of 2 cm, about the range noise
-  r_gate_m: 0.1            # residual gate |z| < r_gate; the end cells saturate up to it (0: r_thr, the paper)
+  r_gate_m: 0.3            # residual gate |z| < r_gate; the end cells saturate up to it (0: r_thr, the paper;
+                           # 0.1 dropped the large residuals at the prior: bench/README.md)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
   ds0_m: 0.4               # rQ resampling base voxel ds_0
   alpha: 0.0               # rQ resampling distance penalty (paper: 1.2); 0: the 2 ds_0 voxels are the candidates of the cap

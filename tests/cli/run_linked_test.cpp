@@ -141,12 +141,12 @@ TEST(RunLinked, BadLinkAndModeAreUsageErrors) {
       << bad_link.err;
   EXPECT_FALSE(std::filesystem::exists(out)) << "nothing is written for a rejected link";
 
-  // A residual range above the profile's gate (mcd-livox: 0.1 m) is refused before the run.
-  const CliRun bad_range = run_qlio({"run", "--mode", "qlio", "--rthr", "0.2", "--source",
+  // A residual range above the profile's gate (mcd-livox: 0.3 m) is refused before the run.
+  const CliRun bad_range = run_qlio({"run", "--mode", "qlio", "--rthr", "0.4", "--source",
                                      "sim:day02", "--profile", "mcd-livox", "--out", out.string()});
   EXPECT_EQ(bad_range.code, 2);
   EXPECT_NE(bad_range.err.find("--rthr/--gate with profile mcd-livox: QuantizerParams.r_gate_m = "
-                               "0.100000 must be 0"),
+                               "0.300000 must be 0"),
             std::string::npos)
       << bad_range.err;
   EXPECT_FALSE(std::filesystem::exists(out));
