@@ -541,9 +541,9 @@ TEST(LinkedRun, BaselineModesSendTheirFormats) {
 // The split's accuracy target: on 10 s of simulated data QLIO with the default quantizer (l_p =
 // 12, l_n = 3, l_z = 2, rQrs on, QMAP) tracks within 5% of the float central baseline's ATE.
 // Measured here (10 s, the sequence's own noise, zero compute): day01 ATE 0.0243 m against
-// central's 0.0318 m (0.76). Over 10 s the other
-// sequences' ratios are the noise draw at the 1-3 cm level, so they are not asserted; the 60 s
-// figures over 40 noise realizations are in bench/README.md.
+// central's 0.0318 m (0.76). Over 10 s the other sequences' ratios are the noise draw at the
+// 1-3 cm level, so they are not asserted; the 60 s figures over 40 noise realizations are in
+// bench/README.md.
 TEST(LinkedRun, TenSecondSplitMatchesTheCentralAte) {
   const Sequence& seq = sequence("mcd-livox", "day01", 10.0);
   const LinkedResult central = run_linked(livox_config(RunMode::kCentral, "ideal"), seq);
