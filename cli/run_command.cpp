@@ -295,6 +295,11 @@ void add_run_command(CLI::App& app) {
          "residuals stay those at the IMU prior; 0 = the paper's single association; default: "
          "the profile's refine_iterations)")
       ->check(CLI::Range(0, 20));
+  cmd->add_option("--plane-threshold", opts->plane_threshold_m,
+                  "qlio/rqrs: the co-processor's plane threshold [m], every neighbour within it of "
+                  "the fitted plane (default: the profile's qlio.plane_threshold_m, else "
+                  "mapping.plane_threshold_m)")
+      ->check(CLI::Range(1e-4, 10.0));
   std::vector<std::string> anchor_names;
   for (const auto& [name, anchor] : coprocessor::kResidualAnchorNames) {
     anchor_names.emplace_back(name);

@@ -36,6 +36,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   if (o.prior_spread >= 0) c.prior_spread = o.prior_spread == 1;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
+  if (o.plane_threshold_m > 0.0) c.coprocessor_plane_threshold_m = o.plane_threshold_m;
   for (const auto& [name, anchor] : coprocessor::kResidualAnchorNames) {
     if (o.residual_anchor == name) c.refine.anchor = anchor;  // "" (the profile's) matches none
   }
@@ -130,6 +131,8 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"refine_iterations", run.config().refine.iterations},
         {"residual_anchor", coprocessor::to_string(run.config().refine.anchor)},
         {"host_point_var_m2", run.config().host_point_var_m2},
+        {"coprocessor_plane_threshold_m",
+         pipeline::coprocessor_node_config(run.config()).association.plane_threshold_m},
         {"max_message_bytes", run.config().budget.max_message_bytes},
         {"motion_samples", run.config().motion_samples},
         {"prior_spread", run.config().prior_spread}}},

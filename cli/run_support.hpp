@@ -49,6 +49,7 @@ struct RunOptions {
   int newton_steps = 0;
   std::string residual_anchor;  ///< split: prior | refined (association_refine.hpp); "": profile's
   int refine_iterations = -1;   ///< co-processor re-association steps (split modes); -1: profile's
+  double plane_threshold_m = 0.0;  ///< split co-processor's plane threshold [m]; 0: the profile's
   int prior_spread = -1;       ///< split: host sends its prior pose covariance (0/1); -1: profile's
   int motion_samples = -1;     ///< split: IMU motion samples per POSE_RESPONSE; -1: the profile's
   int max_message_bytes = -1;  ///< qlio: MEASUREMENTS byte cap; 0: none; -1: the profile's

@@ -69,6 +69,7 @@ LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode) {
   c.motion_samples = profile.motion_samples;
   c.prior_spread = profile.prior_spread;
   c.host_point_var_m2 = profile.host_point_var_m2;
+  c.coprocessor_plane_threshold_m = profile.coprocessor_plane_threshold_m;
   return c;
 }
 
@@ -80,6 +81,9 @@ coprocessor::CoprocessorConfig coprocessor_node_config(const LinkedRunConfig& c)
   cop.scan_voxel_m = c.lio.scan_voxel_m;
   cop.map = c.lio.map;
   cop.association = c.lio.association;
+  if (is_split(c.mode) && c.coprocessor_plane_threshold_m > 0.0) {
+    cop.association.plane_threshold_m = c.coprocessor_plane_threshold_m;
+  }
   cop.T_body_lidar = c.lio.T_body_lidar;
   cop.quantizer = c.quantizer;
   cop.quantizer.encoding = c.mode == RunMode::kRqrs ? protocol::MeasurementEncoding::kFloat32

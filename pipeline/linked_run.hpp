@@ -43,6 +43,8 @@ struct LinkedRunConfig {
   int motion_samples = 0;          ///< host's IMU motion samples per POSE_RESPONSE (split modes)
   bool prior_spread = false;       ///< host sends its prior pose covariance (split modes)
   double host_point_var_m2 = 0.0;  ///< split host's point variance [m^2]; 0: lio's
+  /// Split co-processor's plane threshold [m]; 0: lio.association.plane_threshold_m.
+  double coprocessor_plane_threshold_m = 0.0;
   host::QuantizedUpdateConfig update;
   protocol::ScanCodecConfig scan_codec;  ///< codec options (the codec follows the mode)
   sim_link::LinkConfig link;

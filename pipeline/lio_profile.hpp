@@ -25,6 +25,9 @@ struct LioProfile {
   /// laser_point_cov_m2. The split sends ~30x fewer measurements than the central filter uses,
   /// so the central value's inflation for correlated neighbours does not fit it.
   double host_point_var_m2 = 0.0;
+  /// The co-processor's plane threshold [m] in the split modes (every one of the k neighbours
+  /// within this of the fitted plane); 0: the central mapping.plane_threshold_m.
+  double coprocessor_plane_threshold_m = 0.0;
 };
 
 /// Loads `config/<name>.yaml` (or a path): the `dataset:` section plus the optional `imu:`,

@@ -197,6 +197,28 @@ std::size_t expected_measurements_bytes(const protocol::Measurements& m,
 // posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
 // CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,
 // POSE_RESPONSE and MEASUREMENTS transfers, one after another.
+TEST(LinkedRun, TheCoprocessorsPlaneThresholdIsTheSplitsOnly) {
+  LioProfile profile = load_lio_profile("mcd-livox");
+  profile.central.association.plane_threshold_m = 0.1;
+  profile.coprocessor_plane_threshold_m = 0.0;
+  EXPECT_DOUBLE_EQ(coprocessor_node_config(linked_run_config(profile, RunMode::kQlio))
+                       .association.plane_threshold_m,
+                   0.1)
+      << "unset: the central mapping's";
+  profile.coprocessor_plane_threshold_m = 0.05;
+  for (const RunMode mode : {RunMode::kQlio, RunMode::kRqrs}) {
+    const LinkedRunConfig c = linked_run_config(profile, mode);
+    EXPECT_DOUBLE_EQ(coprocessor_node_config(c).association.plane_threshold_m, 0.05);
+    EXPECT_DOUBLE_EQ(c.lio.association.plane_threshold_m, 0.1) << "the central filter's own";
+  }
+  for (const RunMode mode : {RunMode::kCentral, RunMode::kInt8, RunMode::kDraco}) {
+    EXPECT_DOUBLE_EQ(
+        coprocessor_node_config(linked_run_config(profile, mode)).association.plane_threshold_m,
+        0.1)
+        << "the host associates in the scan-codec modes, with the central settings";
+  }
+}
+
 TEST(LinkedRun, DelayedUpdatesDoNotChangeThePosteriors) {
   const Sequence& seq = sequence("mcd-livox", "day02", 4.0);
   const LinkedRunConfig ideal_config = livox_config(RunMode::kQlio, "ideal");

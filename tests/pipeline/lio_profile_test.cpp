@@ -46,6 +46,7 @@ TEST(LioProfile, AbsentSectionsKeepDefaults) {
   const CentralConfig defaults;
   EXPECT_EQ(p.refine.iterations, 0) << "the paper's single association unless asked";
   EXPECT_EQ(p.host_point_var_m2, 0.0);
+  EXPECT_EQ(p.coprocessor_plane_threshold_m, 0.0) << "unset: the central mapping's";
   EXPECT_FALSE(p.prior_spread) << "the paper sends no covariance unless asked";
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kPrior);
   EXPECT_EQ(p.central.scan_voxel_m, defaults.scan_voxel_m);
@@ -68,6 +69,7 @@ qlio:
   r_thr_m: 0.03
   r_gate_m: 0.12
   prior_spread: true
+  plane_threshold_m: 0.05
 )";
   const LioProfile p = parse_lio_profile(text, "inline", "x");
   EXPECT_EQ(p.refine.iterations, 2);
@@ -76,6 +78,8 @@ qlio:
   EXPECT_DOUBLE_EQ(p.quantizer.r_thr_m, 0.03);
   EXPECT_DOUBLE_EQ(p.quantizer.r_gate_m, 0.12);
   EXPECT_TRUE(p.prior_spread);
+  EXPECT_DOUBLE_EQ(p.coprocessor_plane_threshold_m, 0.05);
+  EXPECT_DOUBLE_EQ(p.central.association.plane_threshold_m, 0.1) << "central keeps its own";
   EXPECT_EQ(p.central.map.neighborhood, coprocessor::MapNeighborhood::kNearby19);
   EXPECT_EQ(p.central.association.threads, 2);
   EXPECT_DOUBLE_EQ(p.central.scan_voxel_m, 0.3);
@@ -106,6 +110,7 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  residual_anchor: posterior\n",
                "qlio.residual_anchor: unknown value 'posterior'");
   expect_error("qlio:\n  host_point_var_m2: 0\n", "qlio.host_point_var_m2: must be in");
+  expect_error("qlio:\n  plane_threshold_m: 0\n", "qlio.plane_threshold_m: must be in");
   expect_error("qlio:\n  r_thr_m: 0.05\n  r_gate_m: 0.04\n",
                "bad.yaml: qlio: QuantizerParams.r_gate_m = 0.040000 must be 0");
 }
