@@ -57,6 +57,8 @@ qlio:
   motion_samples: 4        # host IMU poses per POSE_RESPONSE for undistortion (0: constant velocity, the paper)
   refine_iterations: 3     # co-processor re-association steps (0: the paper's single association)
   prior_spread: true       # host sends its prior pose covariance; the re-association is regularized by it
+  # plane_threshold_m unset: mapping's 0.1, as central (0.05 for the split alone reads 0.94-1.00x
+  # central, but central gains as much from it: the same front end on both sides, bench/README.md)
   # residual_anchor unset: prior (refined, exact for the host's model at the re-association's pose,
   # was worse on night04/night08: bench/README.md)
   # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)
