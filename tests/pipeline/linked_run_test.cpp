@@ -193,10 +193,8 @@ std::size_t expected_measurements_bytes(const protocol::Measurements& m,
   return 18 + (bits + 7) / 8;
 }
 
-// The host applies each scan's update at t_k and re-propagates, so a slow link delays the
-// posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
-// CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,
-// POSE_RESPONSE and MEASUREMENTS transfers, one after another.
+// The split's co-processor may fit its planes with its own threshold; the central filter, and
+// the host in the scan-codec modes, keep the mapping section's.
 TEST(LinkedRun, TheCoprocessorsPlaneThresholdIsTheSplitsOnly) {
   LioProfile profile = load_lio_profile("mcd-livox");
   profile.central.association.plane_threshold_m = 0.1;
@@ -219,6 +217,10 @@ TEST(LinkedRun, TheCoprocessorsPlaneThresholdIsTheSplitsOnly) {
   }
 }
 
+// The host applies each scan's update at t_k and re-propagates, so a slow link delays the
+// posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
+// CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,
+// POSE_RESPONSE and MEASUREMENTS transfers, one after another.
 TEST(LinkedRun, DelayedUpdatesDoNotChangeThePosteriors) {
   const Sequence& seq = sequence("mcd-livox", "day02", 4.0);
   const LinkedRunConfig ideal_config = livox_config(RunMode::kQlio, "ideal");
