@@ -282,9 +282,10 @@ void add_run_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("!--no-resample", opts->resample, "qlio: send every association (no rQrs)");
   cmd->add_option("--estimator", opts->estimator,
-                  "qlio: qmap (interval likelihood) or midpoint (dequantize to the midpoint)")
-      ->check(CLI::IsMember({"qmap", "midpoint"}))
-      ->capture_default_str();
+                  "qlio: qmap (interval likelihood, every cell against the prior), qmap-seq (the "
+                  "same moment match one measurement at a time) or midpoint (dequantize to the "
+                  "midpoint); default: the profile's qlio.estimator")
+      ->check(CLI::IsMember({"qmap", "qmap-seq", "midpoint"}));
   cmd->add_option("--newton-steps", opts->newton_steps,
                   "Further Newton steps of the host update with the same associations")
       ->check(CLI::Range(0, 50))

@@ -29,9 +29,15 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
       o.rq_mode == "residual" ? protocol::RqMode::kResidualVector : protocol::RqMode::kNormal;
   c.resample.enabled = o.resample;
   c.resample.seed = o.seed == 0 ? c.resample.seed : o.seed;
-  c.update.method = o.estimator == "midpoint" ? host::QuantizedUpdateMethod::kMidpoint
-                                              : host::QuantizedUpdateMethod::kQmap;
+  for (const auto& [name, method] : host::kQuantizedUpdateMethodNames) {
+    if (o.estimator == name) c.update.method = method;  // "" (the profile's) matches none
+  }
   c.update.newton_steps = o.newton_steps;
+  if (c.update.method == host::QuantizedUpdateMethod::kQmapSequential &&
+      c.update.newton_steps > 0) {
+    throw common::InputError(
+        "--newton-steps: the sequential QMAP update (qmap-seq) is single pass");
+  }
   if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
   if (o.prior_spread >= 0) c.prior_spread = o.prior_spread == 1;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
@@ -126,7 +132,7 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"r_gate_m", q.r_gate_m},
         {"rq_mode", o.rq_mode},
         {"resample", o.resample},
-        {"estimator", o.estimator},
+        {"estimator", host::to_string(run.config().update.method)},
         {"newton_steps", o.newton_steps},
         {"refine_iterations", run.config().refine.iterations},
         {"residual_anchor", coprocessor::to_string(run.config().refine.anchor)},

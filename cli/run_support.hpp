@@ -45,7 +45,7 @@ struct RunOptions {
   double r_gate_m = -1.0;  ///< < 0: the profile's
   std::string rq_mode = "normal";
   bool resample = true;
-  std::string estimator = "qmap";
+  std::string estimator;  ///< empty: the profile's qlio.estimator
   int newton_steps = 0;
   std::string residual_anchor;  ///< split: prior | refined (association_refine.hpp); "": profile's
   int refine_iterations = -1;   ///< co-processor re-association steps (split modes); -1: profile's

@@ -162,7 +162,7 @@ std::vector<Job> build_jobs(const SweepOptions& o) {
       }
       if (tables.count("estimator")) {
         for (int lz = 1; lz <= 2; ++lz) {
-          for (const char* est : {"qmap", "midpoint"}) {
+          for (const char* est : {"qmap", "qmap-seq", "midpoint"}) {
             add([&] {
               Job j = base;
               j.l_z = lz;
@@ -457,12 +457,13 @@ void collect(const SweepOptions& o, const std::vector<Job>& jobs) {
                         [](Job& j, const std::string& v) { j.rq_mode = v; });
   }
   if (tables.count("estimator")) {
-    md += t.by_sequence("QMAP vs midpoint dequantization", "estimator, l_z",
-                        {"qmap 1", "midpoint 1", "qmap 2", "midpoint 2"},
-                        [](Job& j, const std::string& v) {
-                          j.estimator = v.substr(0, v.find(' '));
-                          j.l_z = std::stoi(v.substr(v.find(' ') + 1));
-                        });
+    md +=
+        t.by_sequence("QMAP (batch and sequential) vs midpoint dequantization", "estimator, l_z",
+                      {"qmap 1", "qmap-seq 1", "midpoint 1", "qmap 2", "qmap-seq 2", "midpoint 2"},
+                      [](Job& j, const std::string& v) {
+                        j.estimator = v.substr(0, v.find(' '));
+                        j.l_z = std::stoi(v.substr(v.find(' ') + 1));
+                      });
   }
   std::ofstream(std::filesystem::path(o.out_dir) / "tables.md") << md;
   std::cout << md;

@@ -30,15 +30,14 @@ StateMatrix manifold_jacobian(const StateVector& dx_prior) {
   return J;
 }
 
-/// Moves a covariance of dx around x to the tangent space at x [+] step: attitude J_r(step).
-StateMatrix reanchor(const StateMatrix& P, const StateVector& step) {
+}  // namespace
+
+StateMatrix reanchor_covariance(const StateMatrix& P, const StateVector& step) {
   StateMatrix Jc = StateMatrix::Identity();
   Jc.block<3, 3>(kRot, kRot) = common::so3_right_jacobian(step.segment<3>(kRot));
   StateMatrix out = Jc * P * Jc.transpose();
   return 0.5 * (out + out.transpose());
 }
-
-}  // namespace
 
 UpdateResult iterated_update(Belief& belief, const MeasurementModel& model,
                              const IteratedUpdateConfig& config) {
@@ -54,7 +53,7 @@ UpdateResult iterated_update(Belief& belief, const MeasurementModel& model,
   bool converged = true;  // the first iteration always searches
   int converged_count = 0;
   auto finish = [&] {
-    belief.P = reanchor(*last_posterior, last_step);
+    belief.P = reanchor_covariance(*last_posterior, last_step);
     belief.x = x;
     result.converged = converged_count > 0;
     result.applied = true;

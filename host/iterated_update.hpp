@@ -52,4 +52,8 @@ struct UpdateResult {
 UpdateResult iterated_update(Belief& belief, const MeasurementModel& model,
                              const IteratedUpdateConfig& config);
 
+/// Moves a covariance of dx around x to the tangent space at x [+] step (attitude block
+/// J_r(step) P J_r(step)^T): the manifold correction at the end of an update.
+StateMatrix reanchor_covariance(const StateMatrix& P, const StateVector& step);
+
 }  // namespace qlio::host

@@ -180,6 +180,13 @@ PoseJacobian quantized_residual_jacobian(const QuantizedResidual& residual, cons
   return H;
 }
 
+std::string_view to_string(QuantizedUpdateMethod method) {
+  for (const auto& [name, m] : kQuantizedUpdateMethodNames) {
+    if (m == method) return name;
+  }
+  return "gaussian";
+}
+
 double quantized_map_cost(const Belief& prior, const std::vector<QuantizedResidual>& residuals,
                           double sigma2_m2, const NavState& x) {
   const StateVector e = boxminus(x, prior.x);
@@ -192,17 +199,61 @@ double quantized_map_cost(const Belief& prior, const std::vector<QuantizedResidu
   return cost;
 }
 
+namespace {
+
+/// kQmapSequential: eq_QMAP's moment match applied one measurement at a time (assumed density
+/// filtering), each against the predictive of the belief the earlier ones left. In the tangent
+/// space at x_hat the measurement is y = r(x_hat) = -H dx + v, v ~ N(0, sigma^2), known to lie
+/// in [z_lo, z_hi]; with y ~ N(mu, S), mu = -H dx, S = H P H^T + sigma^2 and E/V its truncated
+/// moments, the Gaussian closest to the posterior has dx' = dx - P H^T (E - mu) / S and
+/// P' = P - P H^T H P (S - V) / S^2. The first measurement's step equals the batch form's.
+UpdateResult sequential_qmap_update(Belief& belief, const std::vector<QuantizedResidual>& residuals,
+                                    double sigma2) {
+  UpdateResult result;
+  StateVector dx = StateVector::Zero();
+  StateMatrix P = belief.P;
+  for (const QuantizedResidual& m : residuals) {
+    const PoseJacobian H = quantized_residual_jacobian(m, belief.x);
+    const StateVector PHt = P.leftCols<6>() * H.transpose();
+    const double S = H.dot(PHt.head<6>()) + sigma2;
+    const double mu = -H.dot(dx.head<6>());
+    const TruncatedMoments tm = truncated_normal_moments(mu, S, m.z_lo_m, m.z_hi_m);
+    const double gap = S - tm.variance;
+    if (gap <= kMinInformationFraction * S) continue;
+    dx -= PHt * ((tm.mean - mu) / S);
+    P -= PHt * PHt.transpose() * (gap / (S * S));
+    ++result.measurements;
+  }
+  if (result.measurements == 0) return result;
+  belief.x = boxplus(belief.x, dx);
+  belief.P = reanchor_covariance(0.5 * (P + P.transpose()), dx);
+  result.iterations = 1;
+  result.searches = 1;
+  result.converged = true;
+  result.applied = true;
+  return result;
+}
+
+}  // namespace
+
 UpdateResult quantized_update(Belief& belief, const std::vector<QuantizedResidual>& residuals,
                               const QuantizedUpdateConfig& config) {
   if (!(config.sigma2_m2 > 0.0) || config.newton_steps < 0) {
     throw std::invalid_argument("quantized_update: need sigma2_m2 > 0 and newton_steps >= 0");
   }
+  if (config.method == QuantizedUpdateMethod::kQmapSequential && config.newton_steps > 0) {
+    throw std::invalid_argument("quantized_update: the sequential QMAP update is single pass");
+  }
   for (const QuantizedResidual& m : residuals) {
     check_interval(m.z_lo_m, m.z_hi_m);
     if (config.method != QuantizedUpdateMethod::kQmap &&
+        config.method != QuantizedUpdateMethod::kQmapSequential &&
         !(std::isfinite(m.z_lo_m) && std::isfinite(m.z_hi_m))) {
       throw std::invalid_argument("quantized_update: midpoint/Gaussian need finite intervals");
     }
+  }
+  if (config.method == QuantizedUpdateMethod::kQmapSequential) {
+    return sequential_qmap_update(belief, residuals, config.sigma2_m2);
   }
   const NavState x_hat = belief.x;
   const Matrix6d P_pose = belief.P.topLeftCorner<6, 6>();
@@ -218,6 +269,7 @@ UpdateResult quantized_update(Belief& belief, const std::vector<QuantizedResidua
       const double eta = predicted_residual_change(m, x, x_hat);
       switch (config.method) {
         case QuantizedUpdateMethod::kQmap:
+        case QuantizedUpdateMethod::kQmapSequential:  // (handled before, never here)
           if (first) {
             // eq_QMAP's equivalent measurement by moment matching at x_hat (= x here): the
             // predictive y = r(x_hat) ~ N(0, S) truncated to the interval has moments E, V; the

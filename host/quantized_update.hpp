@@ -1,6 +1,9 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
+#include <string_view>
+#include <utility>
 #include <vector>
 
 #include "host/iterated_update.hpp"
@@ -10,8 +13,9 @@ namespace qlio::host {
 
 /// How the host fuses interval (quantized) point-to-plane residuals.
 enum class QuantizedUpdateMethod {
-  kQmap,      ///< the paper's quantized MAP (Sec. III-C, eq_QMAP), optionally Newton-refined
-  kMidpoint,  ///< naive baseline: midpoint dequantization, R = sigma^2 + width^2 / 12
+  kQmap,            ///< the paper's quantized MAP (Sec. III-C, eq_QMAP), optionally Newton-refined
+  kQmapSequential,  ///< eq_QMAP's moment match one measurement at a time (single pass)
+  kMidpoint,        ///< naive baseline: midpoint dequantization, R = sigma^2 + width^2 / 12
   kGaussian,  ///< float residuals (z_lo == z_hi): the Gaussian update, R = sigma^2 (an interval
               ///< is taken at its midpoint, without the width inflation)
 };
@@ -22,6 +26,18 @@ enum class QuantizedUpdateMethod {
 /// fixed, so at another state x: r(x) = r(x_hat) + eta(x), eta(x) = u . (R(x) p_body + p(x) -
 /// R(x_hat) p_body - p(x_hat)), with Jacobian H(x) = [u^T, (hat(p_body) R(x)^T u)^T] over
 /// (position, attitude) as coprocessor::measurement_row.
+/// The methods a profile (`qlio: estimator`) and the command line (`--estimator`) can name;
+/// kGaussian is what the host uses for float residuals, not a choice.
+inline constexpr std::array<std::pair<std::string_view, QuantizedUpdateMethod>, 3>
+    kQuantizedUpdateMethodNames{{
+        {"qmap", QuantizedUpdateMethod::kQmap},
+        {"qmap-seq", QuantizedUpdateMethod::kQmapSequential},
+        {"midpoint", QuantizedUpdateMethod::kMidpoint},
+    }};
+
+/// The method's name in kQuantizedUpdateMethodNames ("gaussian" for kGaussian).
+std::string_view to_string(QuantizedUpdateMethod method);
+
 struct QuantizedResidual {
   Eigen::Vector3d p_body = Eigen::Vector3d::Zero();         ///< point in the body frame [m]
   Eigen::Vector3d normal_world = Eigen::Vector3d::UnitZ();  ///< unit plane normal u (world)

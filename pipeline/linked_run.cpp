@@ -69,6 +69,7 @@ LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode) {
   c.motion_samples = profile.motion_samples;
   c.prior_spread = profile.prior_spread;
   c.host_point_var_m2 = profile.host_point_var_m2;
+  c.update.method = profile.update_method;
   c.coprocessor_plane_threshold_m = profile.coprocessor_plane_threshold_m;
   return c;
 }

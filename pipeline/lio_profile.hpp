@@ -6,6 +6,7 @@
 #include "coprocessor/budget_select.hpp"
 #include "coprocessor/rq_resample.hpp"
 #include "dataset/profile.hpp"
+#include "host/quantized_update.hpp"
 #include "pipeline/central_odometry.hpp"
 #include "protocol/messages.hpp"
 
@@ -25,6 +26,8 @@ struct LioProfile {
   /// laser_point_cov_m2. The split sends ~30x fewer measurements than the central filter uses,
   /// so the central value's inflation for correlated neighbours does not fit it.
   double host_point_var_m2 = 0.0;
+  /// How the split host fuses the quantized residuals (`qlio: estimator`).
+  host::QuantizedUpdateMethod update_method = host::QuantizedUpdateMethod::kQmap;
   /// The co-processor's plane threshold [m] in the split modes (every one of the k neighbours
   /// within this of the fitted plane); 0: the central mapping.plane_threshold_m.
   double coprocessor_plane_threshold_m = 0.0;

@@ -151,6 +151,16 @@ TEST(RunLinked, BadLinkAndModeAreUsageErrors) {
       << bad_range.err;
   EXPECT_FALSE(std::filesystem::exists(out));
 
+  // The sequential QMAP update is single pass: Newton steps with it are refused before the run.
+  const CliRun bad_steps =
+      run_qlio({"run", "--mode", "qlio", "--estimator", "qmap-seq", "--newton-steps", "2",
+                "--source", "sim:day02", "--profile", "mcd-livox", "--out", out.string()});
+  EXPECT_EQ(bad_steps.code, 2);
+  EXPECT_NE(bad_steps.err.find("--newton-steps: the sequential QMAP update (qmap-seq) is single"),
+            std::string::npos)
+      << bad_steps.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+
   const CliRun bad_mode = run_qlio({"run", "--mode", "bogus", "--out", out.string()});
   EXPECT_NE(bad_mode.code, 0);
   EXPECT_NE(bad_mode.code, 2);  // a parse (usage) error, not an input error

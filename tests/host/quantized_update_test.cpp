@@ -4,7 +4,9 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numbers>
 #include <random>
@@ -402,6 +404,99 @@ TEST(QuantizedUpdate, ASaturatingGateRemovesTheClosedGatesPullTowardsThePrior) {
   EXPECT_LT(err_saturating, 1.0e-3);
   EXPECT_GT(err_closed, 3.0 * err_saturating);
   EXPECT_LT(shrink_closed, 0.9);
+}
+
+// kQmapSequential: one measurement is eq_QMAP's single pass (the closed form above), so with one
+// residual both methods agree; with float residuals (z_lo == z_hi) one-at-a-time conditioning is
+// the batch Kalman update exactly.
+TEST(QuantizedUpdate, SequentialQmapAgreesWithTheBatchPassOnOneAndWithKalmanOnFloats) {
+  const Belief prior = random_prior(21);
+  QuantizedUpdateConfig batch, sequential;
+  sequential.method = QuantizedUpdateMethod::kQmapSequential;
+  const std::vector<QuantizedResidual> scan =
+      random_scan(prior, 6, 0.05, std::sqrt(batch.sigma2_m2), 5, nullptr);
+  for (const QuantizedResidual& m : scan) {
+    Belief a = prior, b = prior;
+    ASSERT_TRUE(quantized_update(a, {m}, batch).applied);
+    ASSERT_TRUE(quantized_update(b, {m}, sequential).applied);
+    EXPECT_LT(boxminus(a.x, b.x).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((a.P - b.P).cwiseAbs().maxCoeff(), 1e-12 * prior.P.cwiseAbs().maxCoeff());
+  }
+  std::vector<QuantizedResidual> point = random_scan(prior, 25, 0.05, 0.03, 6, nullptr);
+  for (QuantizedResidual& m : point) m.z_hi_m = m.z_lo_m;
+  QuantizedUpdateConfig gauss;
+  gauss.method = QuantizedUpdateMethod::kGaussian;
+  Belief a = prior, b = prior;
+  ASSERT_TRUE(quantized_update(a, point, gauss).applied);
+  const UpdateResult result = quantized_update(b, point, sequential);
+  ASSERT_TRUE(result.applied);
+  EXPECT_EQ(result.measurements, 25);
+  EXPECT_LT(boxminus(a.x, b.x).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_LT((a.P - b.P).cwiseAbs().maxCoeff(), 1e-9 * prior.P.cwiseAbs().maxCoeff());
+  EXPECT_GT(boxminus(a.x, prior.x).cwiseAbs().maxCoeff(), 1e-3);  // it did move
+  sequential.newton_steps = 1;                                    // single pass only
+  EXPECT_THROW(quantized_update(b, point, sequential), std::invalid_argument);
+}
+
+// Many 2-bit residuals along one normal (p_body = 0: they see only s = u . dp, so the exact
+// posterior mean of s is a 1-D integral of the prior times the cells' probabilities, by
+// quadrature). The batch pass moment-matches every cell against the prior's predictive and
+// over-corrects; conditioning one at a time (assumed density filtering) stays near the exact
+// posterior mean. Oracle: the quadrature.
+TEST(QuantizedUpdate, SequentialQmapIsNearTheExactPosteriorMean) {
+  const double sigma = std::sqrt(0.001), t = 0.02, gate = 0.3;  // the Mid-70 profile's cells
+  const Eigen::Vector3d u = Eigen::Vector3d(0.2, 0.6, -0.7).normalized();
+  QuantizedUpdateConfig batch, sequential;
+  sequential.method = QuantizedUpdateMethod::kQmapSequential;
+  double err_batch = 0, err_sequential = 0, spread = 0;
+  for (unsigned trial = 0; trial < 20; ++trial) {
+    Belief prior = random_prior(300 + trial);
+    prior.P *= 0.03 * 0.03 / u.dot(prior.P.block<3, 3>(kPos, kPos) * u);  // 3 cm along u
+    const double v0 = u.dot(prior.P.block<3, 3>(kPos, kPos) * u);
+    std::mt19937 rng(400 + trial);
+    std::normal_distribution<double> g(0.0, 1.0);
+    const double s_true = std::sqrt(v0) * g(rng);
+    std::vector<QuantizedResidual> scan;
+    for (int i = 0; i < 30; ++i) {
+      const double r = std::clamp(-s_true + sigma * g(rng), -gate + 1e-9, gate - 1e-9);
+      QuantizedResidual m;
+      m.p_body.setZero();
+      m.normal_world = u;
+      m.z_lo_m = r < -t ? -gate : (r < 0 ? -t : (r < t ? 0.0 : t));
+      m.z_hi_m = r < -t ? -t : (r < 0 ? 0.0 : (r < t ? t : gate));
+      scan.push_back(m);
+    }
+    // r(x_hat) = -s + v lies in [lo, hi] with probability Phi((hi + s) / sigma) - Phi(...).
+    const double sd0 = std::sqrt(v0);
+    std::vector<double> grid, log_w;
+    for (int k = -20000; k <= 20000; ++k) {
+      const double s = sd0 * 8.0 * k / 20000.0;
+      double lw = -0.5 * s * s / v0;
+      for (const QuantizedResidual& m : scan) {
+        lw += std::log(0.5 * (std::erfc(-(m.z_hi_m + s) / (sigma * std::sqrt(2.0))) -
+                              std::erfc(-(m.z_lo_m + s) / (sigma * std::sqrt(2.0)))));
+      }
+      grid.push_back(s);
+      log_w.push_back(lw);
+    }
+    const double log_w_max = *std::max_element(log_w.begin(), log_w.end());
+    double w_sum = 0, ws_sum = 0;
+    for (size_t k = 0; k < grid.size(); ++k) {
+      w_sum += std::exp(log_w[k] - log_w_max);
+      ws_sum += grid[k] * std::exp(log_w[k] - log_w_max);
+    }
+    const double s_exact = ws_sum / w_sum;
+    Belief a = prior, b = prior;
+    ASSERT_TRUE(quantized_update(a, scan, batch).applied);
+    ASSERT_TRUE(quantized_update(b, scan, sequential).applied);
+    err_batch += std::abs(u.dot(a.x.p_world_m - prior.x.p_world_m) - s_exact);
+    err_sequential += std::abs(u.dot(b.x.p_world_m - prior.x.p_world_m) - s_exact);
+    spread += std::abs(s_exact);
+  }
+  std::printf("mean |s - s_exact|: batch %.3g m, sequential %.3g m, mean |s_exact| %.3g m\n",
+              err_batch / 20, err_sequential / 20, spread / 20);
+  EXPECT_LT(err_sequential, 0.5 * err_batch);
+  EXPECT_LT(err_sequential, 0.1 * spread);
 }
 
 }  // namespace

@@ -217,6 +217,21 @@ TEST(LinkedRun, TheCoprocessorsPlaneThresholdIsTheSplitsOnly) {
   }
 }
 
+// The profile's `qlio: estimator` and `host_point_var_m2` are what the split host fuses with.
+TEST(LinkedRun, TheProfilesEstimatorReachesTheHost) {
+  LioProfile profile = load_lio_profile("mcd-livox");
+  profile.host_point_var_m2 = 0.0;
+  for (const auto& [name, method] : host::kQuantizedUpdateMethodNames) {
+    profile.update_method = method;
+    const host::HostNodeConfig host = host_node_config(linked_run_config(profile, RunMode::kQlio));
+    EXPECT_EQ(host.update.method, method) << name;
+    EXPECT_DOUBLE_EQ(host.update.sigma2_m2, profile.central.laser_point_var_m2) << "unset";
+  }
+  profile.host_point_var_m2 = 3e-4;
+  EXPECT_DOUBLE_EQ(host_node_config(linked_run_config(profile, RunMode::kQlio)).update.sigma2_m2,
+                   3e-4);
+}
+
 // The host applies each scan's update at t_k and re-propagates, so a slow link delays the
 // posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
 // CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,

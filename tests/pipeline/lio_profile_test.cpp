@@ -49,6 +49,7 @@ TEST(LioProfile, AbsentSectionsKeepDefaults) {
   EXPECT_EQ(p.coprocessor_plane_threshold_m, 0.0) << "unset: the central mapping's";
   EXPECT_FALSE(p.prior_spread) << "the paper sends no covariance unless asked";
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kPrior);
+  EXPECT_EQ(p.update_method, host::QuantizedUpdateMethod::kQmap) << "the paper's batch pass";
   EXPECT_EQ(p.central.scan_voxel_m, defaults.scan_voxel_m);
   EXPECT_EQ(p.central.association.threads, 1);
   EXPECT_TRUE(p.central.T_body_lidar.translation().isApprox(Eigen::Vector3d(0.1, 0.2, 0.3)));
@@ -65,6 +66,7 @@ estimator:
 qlio:
   refine_iterations: 2
   residual_anchor: refined
+  estimator: qmap-seq
   host_point_var_m2: 0.0005
   r_thr_m: 0.03
   r_gate_m: 0.12
@@ -75,6 +77,7 @@ qlio:
   EXPECT_EQ(p.refine.iterations, 2);
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kRefined);
   EXPECT_DOUBLE_EQ(p.host_point_var_m2, 5e-4);
+  EXPECT_EQ(p.update_method, host::QuantizedUpdateMethod::kQmapSequential);
   EXPECT_DOUBLE_EQ(p.quantizer.r_thr_m, 0.03);
   EXPECT_DOUBLE_EQ(p.quantizer.r_gate_m, 0.12);
   EXPECT_TRUE(p.prior_spread);
@@ -109,6 +112,8 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  prior_spread: 1\n", "qlio.prior_spread: cannot read '1' as true or false");
   expect_error("qlio:\n  residual_anchor: posterior\n",
                "qlio.residual_anchor: unknown value 'posterior'");
+  expect_error("qlio:\n  estimator: gaussian\n",
+               "qlio.estimator: unknown value 'gaussian' (valid: qmap, qmap-seq, midpoint)");
   expect_error("qlio:\n  host_point_var_m2: 0\n", "qlio.host_point_var_m2: must be in");
   expect_error("qlio:\n  plane_threshold_m: 0\n", "qlio.plane_threshold_m: must be in");
   expect_error("qlio:\n  r_thr_m: 0.05\n  r_gate_m: 0.04\n",
