@@ -63,4 +63,5 @@ qlio:
   # was worse on night04/night08: bench/README.md)
   # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)
   # estimator unset: the paper's batch qmap (qmap-seq with host_point_var_m2 3e-4 read 0.98x the
-  # batch pass paired over 120 realizations, 1.4 SE, day10 still 1.10x central: bench/README.md)
+  # batch pass paired over 120 realizations, 1.4 SE; day02 1.00x central over 160, day10 still
+  # 1.11x: bench/README.md)
