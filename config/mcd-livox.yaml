@@ -62,6 +62,6 @@ qlio:
   # residual_anchor unset: prior (refined, exact for the host's model at the re-association's pose,
   # was worse on night04/night08: bench/README.md)
   # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)
-  # estimator unset: the paper's batch qmap (qmap-seq with host_point_var_m2 3e-4 read 0.98x the
-  # batch pass paired over 120 realizations, 1.4 SE; day02 1.00x central over 160, day10 still
-  # 1.11x: bench/README.md)
+  # estimator unset: the paper's batch qmap (qmap-seq with host_point_var_m2 3e-4 read 0.970x the
+  # batch pass paired over 160 realizations of six sequences, 2.5 SE; day02 1.00x central, day10
+  # still 1.11x; to be adopted once the headline table is re-measured with it: bench/README.md)
