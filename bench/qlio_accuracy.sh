@@ -8,7 +8,7 @@
 #   QLIO_BENCH_DURATION     simulated seconds per run (default 60)
 #   QLIO_BENCH_JOBS         parallel runs (default 2)
 #   QLIO_BENCH_LINK         the split's link (default spi:10M)
-#   QLIO_BENCH_ARGS         extra `qlio run` arguments for the split, e.g. "--newton-steps 3"
+#   QLIO_BENCH_ARGS         extra `qlio run` arguments for the split, e.g. "--estimator qmap --newton-steps 3"
 #   QLIO_BENCH_NOISE_SEEDS  sensor-noise realizations of every sequence (`qlio run --noise-seed`;
 #                           default "0", the sequence's own; e.g. "0 1 2 3 4")
 #   QLIO_BENCH_SENSORS      profiles, names or YAML paths (default "mcd-ouster mcd-livox")

@@ -261,15 +261,15 @@ void add_run_command(CLI::App& app) {
   cmd->add_option("--background", opts->background,
                   "CAN links: background traffic ID:PERIOD_MS:LEN[,...], e.g. 0x100:10:8")
       ->capture_default_str();
-  cmd->add_option("--lp", opts->l_p, "qlio: bits per point coordinate l_p")
-      ->check(CLI::Range(1, 16))
-      ->capture_default_str();
-  cmd->add_option("--ln", opts->l_n, "qlio/rqrs: bits per rQ axis l_n")
-      ->check(CLI::Range(1, 8))
-      ->capture_default_str();
-  cmd->add_option("--lz", opts->l_z, "qlio: bits per residual l_z")
-      ->check(CLI::Range(1, 8))
-      ->capture_default_str();
+  cmd->add_option("--lp", opts->l_p,
+                  "qlio: bits per point coordinate l_p (default: the profile's qlio.l_p)")
+      ->check(CLI::Range(1, 16));
+  cmd->add_option("--ln", opts->l_n,
+                  "qlio/rqrs: bits per rQ axis l_n (default: the profile's qlio.l_n)")
+      ->check(CLI::Range(1, 8));
+  cmd->add_option("--lz", opts->l_z,
+                  "qlio: bits per residual l_z (default: the profile's qlio.l_z)")
+      ->check(CLI::Range(1, 8));
   cmd->add_option("--rthr", opts->r_thr_m, "Residual quantizer range r_thr [m] (0: the profile's)")
       ->check(CLI::Range(0.0, 10.0));
   cmd->add_option("--gate", opts->r_gate_m,
@@ -277,9 +277,9 @@ void add_run_command(CLI::App& app) {
                   "gate is r_thr, the paper; default: the profile's r_gate_m)")
       ->check(CLI::Range(0.0, 10.0));
   cmd->add_option("--rq-mode", opts->rq_mode,
-                  "rQ vector: normal (unit normal + signed residual) or residual (n = z u)")
-      ->check(CLI::IsMember({"normal", "residual"}))
-      ->capture_default_str();
+                  "rQ vector: normal (unit normal + signed residual) or residual (n = z u); "
+                  "default: the profile's qlio.rq_mode")
+      ->check(CLI::IsMember({"normal", "residual"}));
   cmd->add_flag("!--no-resample", opts->resample, "qlio: send every association (no rQrs)");
   cmd->add_option("--estimator", opts->estimator,
                   "qlio: qmap (interval likelihood, every cell against the prior), qmap-seq (the "

@@ -20,13 +20,14 @@ namespace {
 pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::LioProfile& profile) {
   pipeline::LinkedRunConfig c =
       pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
-  c.quantizer.l_p = o.l_p;
-  c.quantizer.l_n = o.l_n;
-  c.quantizer.l_z = o.l_z;
+  if (o.l_p > 0) c.quantizer.l_p = o.l_p;
+  if (o.l_n > 0) c.quantizer.l_n = o.l_n;
+  if (o.l_z > 0) c.quantizer.l_z = o.l_z;
   if (o.r_thr_m > 0) c.quantizer.r_thr_m = o.r_thr_m;
   if (o.r_gate_m >= 0) c.quantizer.r_gate_m = o.r_gate_m;
-  c.quantizer.mode =
-      o.rq_mode == "residual" ? protocol::RqMode::kResidualVector : protocol::RqMode::kNormal;
+  for (const auto& [name, mode] : protocol::kRqModeNames) {
+    if (o.rq_mode == name) c.quantizer.mode = mode;  // "" (the profile's) matches none
+  }
   c.resample.enabled = o.resample;
   c.resample.seed = o.seed == 0 ? c.resample.seed : o.seed;
   for (const auto& [name, method] : host::kQuantizedUpdateMethodNames) {
@@ -36,7 +37,8 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   if (c.update.method == host::QuantizedUpdateMethod::kQmapSequential &&
       c.update.newton_steps > 0) {
     throw common::InputError(
-        "--newton-steps: the sequential QMAP update (qmap-seq) is single pass");
+        "--newton-steps: the sequential QMAP update (qmap-seq) is single pass; Newton steps are "
+        "those of the batch pass, --estimator qmap");
   }
   if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
   if (o.prior_spread >= 0) c.prior_spread = o.prior_spread == 1;
@@ -130,7 +132,7 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"r_max_m", q.r_max_m},
         {"r_thr_m", q.r_thr_m},
         {"r_gate_m", q.r_gate_m},
-        {"rq_mode", o.rq_mode},
+        {"rq_mode", protocol::to_string(q.mode)},
         {"resample", o.resample},
         {"estimator", host::to_string(run.config().update.method)},
         {"newton_steps", o.newton_steps},

@@ -40,10 +40,10 @@ struct RunOptions {
   std::string link;             ///< empty: central runs in-process, the other modes over spi:10M
   std::string impair = "none";  ///< sim_link::parse_impairment_spec (apply_impairments)
   std::string background = "none";  ///< CAN links: sim_link::parse_can_background_spec
-  int l_p = 12, l_n = 3, l_z = 2;
-  double r_thr_m = 0.0;    ///< 0: the profile's
-  double r_gate_m = -1.0;  ///< < 0: the profile's
-  std::string rq_mode = "normal";
+  int l_p = 0, l_n = 0, l_z = 0;    ///< 0: the profile's qlio.l_p, l_n, l_z
+  double r_thr_m = 0.0;             ///< 0: the profile's
+  double r_gate_m = -1.0;           ///< < 0: the profile's
+  std::string rq_mode;              ///< normal | residual; empty: the profile's qlio.rq_mode
   bool resample = true;
   std::string estimator;  ///< empty: the profile's qlio.estimator
   int newton_steps = 0;

@@ -61,7 +61,9 @@ qlio:
   # central, but central gains as much from it: the same front end on both sides, bench/README.md)
   # residual_anchor unset: prior (refined, exact for the host's model at the re-association's pose,
   # was worse on night04/night08: bench/README.md)
-  # host_point_var_m2 unset: the estimator's laser_point_cov_m2 (3e-4 was worse here on day02, night13)
-  # estimator unset: the paper's batch qmap (qmap-seq with host_point_var_m2 3e-4 read 0.970x the
-  # batch pass paired over 160 realizations of six sequences, 2.5 SE; day02 1.00x central, day10
-  # still 1.11x; to be adopted once the headline table is re-measured with it: bench/README.md)
+  # The host's update: the moment match of eq_QMAP one measurement at a time (qmap: the paper's
+  # batch pass, which over-corrects), with sigma^2 at the residuals' measured spread (1.7 cm; unset:
+  # the estimator's laser_point_cov_m2, 0.001). Together 0.970x the batch pass's ATE paired over
+  # 160 realizations of the six sequences; either alone was no better (bench/README.md).
+  estimator: qmap-seq
+  host_point_var_m2: 0.0003

@@ -133,10 +133,7 @@ void read_qlio_key(const YamlSection& s, const std::string& key, const YAML::Nod
   if (key == "r_thr_m") q.r_thr_m = s.number_in(key, n, 1e-4, 10.0);
   if (key == "r_gate_m") q.r_gate_m = s.number_in(key, n, 0.0, 10.0);
   if (key == "rq_mode") {
-    q.mode = s.parse_enum(key, n,
-                          std::array<std::pair<std::string_view, protocol::RqMode>, 2>{
-                              {{"normal", protocol::RqMode::kNormal},
-                               {"residual", protocol::RqMode::kResidualVector}}});
+    q.mode = s.parse_enum(key, n, protocol::kRqModeNames);
   }
   if (key == "ds0_m") rs.ds0_m = s.number_in(key, n, 0.0, 100.0);
   if (key == "alpha") rs.alpha = s.number_in(key, n, 0.0, 100.0);

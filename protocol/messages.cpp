@@ -4,6 +4,13 @@
 
 namespace qlio::protocol {
 
+std::string_view to_string(RqMode mode) {
+  for (const auto& [name, value] : kRqModeNames) {
+    if (value == mode) return name;
+  }
+  return "unknown";
+}
+
 std::string_view to_string(MessageType type) {
   switch (type) {
     case MessageType::kHandshake:

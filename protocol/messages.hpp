@@ -1,6 +1,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <optional>
@@ -35,6 +36,15 @@ enum class RqMode : uint8_t {
   kNormal = 0,  ///< the plane's unit normal (canonical sign); signed residual z (authors' code)
   kResidualVector = 1,  ///< n = z u (paper text); z = |n| >= 0 and the direction comes from n^q
 };
+
+/// The modes by the names profiles and the command line use.
+inline constexpr std::array<std::pair<std::string_view, RqMode>, 2> kRqModeNames{{
+    {"normal", RqMode::kNormal},
+    {"residual", RqMode::kResidualVector},
+}};
+
+/// The mode's name in kRqModeNames.
+std::string_view to_string(RqMode mode);
 
 /// How MEASUREMENTS carries each measurement.
 enum class MeasurementEncoding : uint8_t {

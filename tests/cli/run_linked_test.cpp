@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dataset/trajectory_io.hpp"
@@ -128,6 +129,50 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
   EXPECT_GT(summary["accuracy"]["path_length_m"].get<double>(), 5.0);
   EXPECT_LT(summary["accuracy"]["ate_trans_percent_of_path"].get<double>(), 2.0);
   EXPECT_GE(summary["link_totals"]["message_bytes"].get<double>(), bytes);
+}
+
+// The quantizer is the profile's unless a flag says otherwise: what crossed the link is counted
+// against the widths the summary reports (every member carries l_z + 3 l_p bits at least).
+TEST(RunLinked, TheProfilesQuantizerIsUsedUnlessAFlagOverridesIt) {
+  TempDir dir;
+  std::ifstream in(std::string(QLIO_SOURCE_DIR) + "/config/mcd-livox.yaml");
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string yaml = text.str();
+  for (const auto& [from, to] : {std::pair<std::string, std::string>{"  l_p: 12 ", "  l_p: 14 "},
+                                 {"  l_z: 2 ", "  l_z: 3 "},
+                                 {"  rq_mode: normal ", "  rq_mode: residual "}}) {
+    ASSERT_NE(yaml.find(from), std::string::npos) << from;
+    yaml.replace(yaml.find(from), from.size(), to);
+  }
+  const auto profile = dir.path() / "wide.yaml";
+  std::ofstream(profile) << yaml;
+  const auto run = [&](const std::vector<std::string>& flags) {
+    std::vector<std::string> args{"run",       "--mode",    "qlio",           "--source",
+                                  "sim:day02", "--profile", profile.string(), "--duration",
+                                  "1.5",       "--quiet",   "--json"};
+    args.insert(args.end(), flags.begin(), flags.end());
+    const CliRun r = run_qlio(args);
+    EXPECT_EQ(r.code, 0) << r.err;
+    return r.code == 0 ? nlohmann::json::parse(r.out) : nlohmann::json{};
+  };
+  const auto from_profile = run({});
+  ASSERT_TRUE(from_profile.contains("quantizer"));
+  EXPECT_EQ(from_profile["quantizer"]["l_p"], 14);
+  EXPECT_EQ(from_profile["quantizer"]["l_n"], 3);
+  EXPECT_EQ(from_profile["quantizer"]["l_z"], 3);
+  EXPECT_EQ(from_profile["quantizer"]["rq_mode"], "residual");
+  EXPECT_GT(from_profile["bits_per_measurement"].get<double>(), 3.0 + 3 * 14);
+
+  const auto from_flags = run({"--lp", "6", "--lz", "1", "--ln", "2", "--rq-mode", "normal"});
+  ASSERT_TRUE(from_flags.contains("quantizer"));
+  EXPECT_EQ(from_flags["quantizer"]["l_p"], 6);
+  EXPECT_EQ(from_flags["quantizer"]["l_n"], 2);
+  EXPECT_EQ(from_flags["quantizer"]["l_z"], 1);
+  EXPECT_EQ(from_flags["quantizer"]["rq_mode"], "normal");
+  const double bits = from_flags["bits_per_measurement"].get<double>();
+  EXPECT_GT(bits, 1.0 + 3 * 6);
+  EXPECT_LT(bits, 3.0 + 3 * 14) << "the narrower widths crossed the link";
 }
 
 TEST(RunLinked, BadLinkAndModeAreUsageErrors) {

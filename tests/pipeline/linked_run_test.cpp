@@ -137,13 +137,7 @@ DirectSplit run_direct_split(const LinkedRunConfig& c, const Sequence& seq) {
   cop_config.resample = c.resample;
   cop_config.budget = c.budget;
   coprocessor::Coprocessor cop(cop_config);
-  host::HostNodeConfig host_config;
-  host_config.estimator = c.lio.estimator;
-  host_config.update = c.update;
-  host_config.update.sigma2_m2 = c.lio.laser_point_var_m2;
-  host_config.T_body_lidar = c.lio.T_body_lidar;
-  host_config.motion_samples = c.motion_samples;
-  host::HostNode host(host_config);
+  host::HostNode host(host_node_config(c));  // the profile's estimator and point variance
 
   DirectSplit out;
   std::deque<std::pair<bool, coprocessor::Bytes>> queue;  // (to the host, bytes)
