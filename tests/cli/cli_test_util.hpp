@@ -1,6 +1,11 @@
 #pragma once
 
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "cli/commands.hpp"
@@ -21,6 +26,22 @@ inline CliRun run_qlio(std::vector<std::string> args) {
   run.out = testing::internal::GetCapturedStdout();
   run.err = testing::internal::GetCapturedStderr();
   return run;
+}
+
+/// The shipped profile config/NAME.yaml with each edit's first text replaced by its second (an
+/// edit whose text is missing fails the test), for runs of a variant of it.
+inline std::string edited_profile(const std::string& name,
+                                  const std::vector<std::pair<std::string, std::string>>& edits) {
+  std::ifstream in(std::string(QLIO_SOURCE_DIR) + "/config/" + name + ".yaml");
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string yaml = text.str();
+  for (const auto& [from, to] : edits) {
+    const auto at = yaml.find(from);
+    EXPECT_NE(at, std::string::npos) << name << ".yaml has no '" << from << "'";
+    if (at != std::string::npos) yaml.replace(at, from.size(), to);
+  }
+  return yaml;
 }
 
 }  // namespace qlio::test

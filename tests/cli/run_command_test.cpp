@@ -126,13 +126,8 @@ TEST(RunCommand, BadGroundTruthFailsBeforeRunning) {
 // the run says so instead of writing an empty trajectory.
 TEST(RunCommand, NoStaticImuStartIsAClearError) {
   TempDir dir;
-  std::ifstream in(std::string(QLIO_SOURCE_DIR) + "/config/mcd-livox.yaml");
-  std::stringstream text;
-  text << in.rdbuf();
-  std::string yaml = text.str();
-  const std::string anchor = "  init_samples: 20\n";
-  ASSERT_NE(yaml.find(anchor), std::string::npos);
-  yaml.replace(yaml.find(anchor), anchor.size(), anchor + "  init_max_gyro_radps: 0.0\n");
+  const std::string yaml = edited_profile(
+      "mcd-livox", {{"  init_samples: 20\n", "  init_samples: 20\n  init_max_gyro_radps: 0.0\n"}});
   const auto profile = dir.path() / "restless.yaml";
   std::ofstream(profile) << yaml;
   const CliRun run = run_qlio({"run", "--source", "sim:day02", "--profile", profile.string(),

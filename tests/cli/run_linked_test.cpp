@@ -135,16 +135,10 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
 // against the widths the summary reports (every member carries l_z + 3 l_p bits at least).
 TEST(RunLinked, TheProfilesQuantizerIsUsedUnlessAFlagOverridesIt) {
   TempDir dir;
-  std::ifstream in(std::string(QLIO_SOURCE_DIR) + "/config/mcd-livox.yaml");
-  std::stringstream text;
-  text << in.rdbuf();
-  std::string yaml = text.str();
-  for (const auto& [from, to] : {std::pair<std::string, std::string>{"  l_p: 12 ", "  l_p: 14 "},
-                                 {"  l_z: 2 ", "  l_z: 3 "},
-                                 {"  rq_mode: normal ", "  rq_mode: residual "}}) {
-    ASSERT_NE(yaml.find(from), std::string::npos) << from;
-    yaml.replace(yaml.find(from), from.size(), to);
-  }
+  const std::string yaml =
+      edited_profile("mcd-livox", {{"  l_p: 12 ", "  l_p: 14 "},
+                                   {"  l_z: 2 ", "  l_z: 3 "},
+                                   {"  rq_mode: normal ", "  rq_mode: residual "}});
   const auto profile = dir.path() / "wide.yaml";
   std::ofstream(profile) << yaml;
   const auto run = [&](const std::vector<std::string>& flags) {
