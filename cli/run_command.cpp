@@ -24,8 +24,10 @@
 #include "dataset/metrics.hpp"
 #include "dataset/sim_source.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "host/quantized_update.hpp"
 #include "pipeline/central_odometry.hpp"
 #include "pipeline/lio_profile.hpp"
+#include "protocol/messages.hpp"
 
 namespace qlio::cli {
 namespace {
@@ -279,13 +281,13 @@ void add_run_command(CLI::App& app) {
   cmd->add_option("--rq-mode", opts->rq_mode,
                   "rQ vector: normal (unit normal + signed residual) or residual (n = z u); "
                   "default: the profile's qlio.rq_mode")
-      ->check(CLI::IsMember({"normal", "residual"}));
+      ->check(CLI::IsMember(names_of(protocol::kRqModeNames)));
   cmd->add_flag("!--no-resample", opts->resample, "qlio: send every association (no rQrs)");
   cmd->add_option("--estimator", opts->estimator,
                   "qlio: qmap (interval likelihood, every cell against the prior), qmap-seq (the "
                   "same moment match one measurement at a time) or midpoint (dequantize to the "
                   "midpoint); default: the profile's qlio.estimator")
-      ->check(CLI::IsMember({"qmap", "qmap-seq", "midpoint"}));
+      ->check(CLI::IsMember(names_of(host::kQuantizedUpdateMethodNames)));
   cmd->add_option("--newton-steps", opts->newton_steps,
                   "Further Newton steps of the host update with the same associations")
       ->check(CLI::Range(0, 50))
@@ -301,16 +303,12 @@ void add_run_command(CLI::App& app) {
                   "the fitted plane (default: the profile's qlio.plane_threshold_m, else "
                   "mapping.plane_threshold_m)")
       ->check(CLI::Range(1e-4, 10.0));
-  std::vector<std::string> anchor_names;
-  for (const auto& [name, anchor] : coprocessor::kResidualAnchorNames) {
-    anchor_names.emplace_back(name);
-  }
   cmd->add_option("--residual-anchor", opts->residual_anchor,
                   "qlio: with --refine, where the residuals sent are exact for the host's model: "
                   "prior (the plane's residual at the IMU prior) or refined (corrected for the "
                   "host's bucket normal and dequantized point over the refined step; default: the "
                   "profile's residual_anchor)")
-      ->check(CLI::IsMember(anchor_names));
+      ->check(CLI::IsMember(names_of(coprocessor::kResidualAnchorNames)));
   cmd->add_option("--motion-samples", opts->motion_samples,
                   "qlio/rqrs: IMU poses inside each sweep that the host sends with POSE_RESPONSE "
                   "for undistortion (0 = the paper's constant-velocity interpolation; default: the "

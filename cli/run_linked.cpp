@@ -25,14 +25,10 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   if (o.l_z > 0) c.quantizer.l_z = o.l_z;
   if (o.r_thr_m > 0) c.quantizer.r_thr_m = o.r_thr_m;
   if (o.r_gate_m >= 0) c.quantizer.r_gate_m = o.r_gate_m;
-  for (const auto& [name, mode] : protocol::kRqModeNames) {
-    if (o.rq_mode == name) c.quantizer.mode = mode;  // "" (the profile's) matches none
-  }
+  set_if_named(protocol::kRqModeNames, o.rq_mode, c.quantizer.mode);
   c.resample.enabled = o.resample;
   c.resample.seed = o.seed == 0 ? c.resample.seed : o.seed;
-  for (const auto& [name, method] : host::kQuantizedUpdateMethodNames) {
-    if (o.estimator == name) c.update.method = method;  // "" (the profile's) matches none
-  }
+  set_if_named(host::kQuantizedUpdateMethodNames, o.estimator, c.update.method);
   c.update.newton_steps = o.newton_steps;
   if (c.update.method == host::QuantizedUpdateMethod::kQmapSequential &&
       c.update.newton_steps > 0) {
@@ -45,9 +41,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
   if (o.plane_threshold_m > 0.0) c.coprocessor_plane_threshold_m = o.plane_threshold_m;
-  for (const auto& [name, anchor] : coprocessor::kResidualAnchorNames) {
-    if (o.residual_anchor == name) c.refine.anchor = anchor;  // "" (the profile's) matches none
-  }
+  set_if_named(coprocessor::kResidualAnchorNames, o.residual_anchor, c.refine.anchor);
   try {
     protocol::validate(c.quantizer);
   } catch (const std::invalid_argument& e) {

@@ -1,6 +1,7 @@
 #pragma once
 // What `qlio run` shares between its in-process and its linked (co-processor + host) paths.
 
+#include <array>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -8,6 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <string_view>
+#include <utility>
 #include <vector>
 
 #include "common/geometry.hpp"
@@ -18,6 +21,24 @@
 #include "sim_link/link_config.hpp"
 
 namespace qlio::cli {
+
+/// The names of a (name, value) table, e.g. for CLI::IsMember.
+template <typename Enum, std::size_t N>
+std::vector<std::string> names_of(const std::array<std::pair<std::string_view, Enum>, N>& table) {
+  std::vector<std::string> names;
+  for (const auto& [name, value] : table) names.emplace_back(name);
+  return names;
+}
+
+/// Sets `value` to the table's value called `name`; leaves it (the profile's) for any other
+/// name, "" included.
+template <typename Enum, std::size_t N>
+void set_if_named(const std::array<std::pair<std::string_view, Enum>, N>& table,
+                  const std::string& name, Enum& value) {
+  for (const auto& [n, v] : table) {
+    if (name == n) value = v;
+  }
+}
 
 using Clock = std::chrono::steady_clock;
 
