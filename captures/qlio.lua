@@ -20,7 +20,7 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
-local kProtocolVersion = 4
+local kProtocolVersion = 5
 local kMaxMotionSamples = 16
 local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
@@ -62,6 +62,7 @@ local F = {
   mode = ProtoField.uint8("qlio.handshake.mode", "rQ mode", base.DEC, rq_modes),
   encoding = ProtoField.uint8("qlio.handshake.encoding", "Measurement encoding", base.DEC,
                               encodings),
+  dither = ProtoField.uint8("qlio.handshake.dither", "Residual dither (0 none, 1 subtractive)"),
   t_k = ProtoField.int64("qlio.t_k", "t_k [ns]"),
   t_prev = ProtoField.int64("qlio.t_prev", "t_prev [ns]"),
   t = ProtoField.int64("qlio.t", "t [ns]"),
@@ -263,7 +264,7 @@ end
 -- ---- Bodies ----
 
 local function dissect_handshake(tvb, pinfo, tree, offset)
-  if not have(tvb, tree, offset, 29, "HANDSHAKE") then return nil end
+  if not have(tvb, tree, offset, 30, "HANDSHAKE") then return nil end
   tree:add(F.l_p, tvb(offset, 1))
   tree:add(F.l_n, tvb(offset + 1, 1))
   tree:add(F.l_z, tvb(offset + 2, 1))
@@ -272,16 +273,18 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
   tree:add(F.r_gate_m, tvb(offset + 19, 8))
   tree:add(F.mode, tvb(offset + 27, 1))
   tree:add(F.encoding, tvb(offset + 28, 1))
+  tree:add(F.dither, tvb(offset + 29, 1))
   local params = { l_p = tvb(offset, 1):uint(), l_n = tvb(offset + 1, 1):uint(),
                    l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 28, 1):uint() }
   local valid = params.l_p >= 1 and params.l_p <= 16 and params.l_n >= 1 and params.l_n <= 8 and
-                params.l_z >= 1 and params.l_z <= 8 and params.encoding <= 1
+                params.l_z >= 1 and params.l_z <= 8 and params.encoding <= 1 and
+                tvb(offset + 29, 1):uint() <= 1
   if valid then
     handshakes[pinfo.number] = params
   else
     tree:add_proto_expert_info(E.invalid, "HANDSHAKE parameters out of range")
   end
-  return offset + 29
+  return offset + 30
 end
 
 local function dissect_stamp_body(field, name)

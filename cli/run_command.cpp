@@ -319,6 +319,10 @@ void add_run_command(CLI::App& app) {
                   "the co-processor's re-association is regularized by it; 0 = a fixed prior "
                   "(default: the profile's prior_spread)")
       ->check(CLI::Range(0, 1));
+  cmd->add_option("--dither", opts->dither,
+                  "qlio: 1 = subtractive dither of the residual code (protocol/README.md), 0 = "
+                  "none, the paper's (default: the profile's dither)")
+      ->check(CLI::Range(0, 1));
   cmd->add_option("--max-bytes", opts->max_message_bytes,
                   "qlio: cap on each MEASUREMENTS message [bytes], kept by choosing the "
                   "measurements that tell most about the pose (0 = no cap; default: the profile's "

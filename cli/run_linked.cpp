@@ -38,6 +38,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
   }
   if (o.motion_samples >= 0) c.motion_samples = o.motion_samples;
   if (o.prior_spread >= 0) c.prior_spread = o.prior_spread == 1;
+  if (o.dither >= 0) c.quantizer.dither = o.dither == 1;
   if (o.max_message_bytes >= 0) c.budget.max_message_bytes = o.max_message_bytes;
   if (o.refine_iterations >= 0) c.refine.iterations = o.refine_iterations;
   if (o.plane_threshold_m > 0.0) c.coprocessor_plane_threshold_m = o.plane_threshold_m;
@@ -127,6 +128,7 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
         {"r_thr_m", q.r_thr_m},
         {"r_gate_m", q.r_gate_m},
         {"rq_mode", protocol::to_string(q.mode)},
+        {"dither", q.dither},
         {"resample", o.resample},
         {"estimator", host::to_string(run.config().update.method)},
         {"newton_steps", o.newton_steps},

@@ -71,8 +71,9 @@ struct RunOptions {
   std::string residual_anchor;  ///< split: prior | refined (association_refine.hpp); "": profile's
   int refine_iterations = -1;   ///< co-processor re-association steps (split modes); -1: profile's
   double plane_threshold_m = 0.0;  ///< split co-processor's plane threshold [m]; 0: the profile's
-  int prior_spread = -1;       ///< split: host sends its prior pose covariance (0/1); -1: profile's
-  int motion_samples = -1;     ///< split: IMU motion samples per POSE_RESPONSE; -1: the profile's
+  int dither = -1;          ///< qlio: subtractive dither of the residual code (0/1); -1: profile's
+  int prior_spread = -1;    ///< split: host sends its prior pose covariance (0/1); -1: profile's
+  int motion_samples = -1;  ///< split: IMU motion samples per POSE_RESPONSE; -1: the profile's
   int max_message_bytes = -1;  ///< qlio: MEASUREMENTS byte cap; 0: none; -1: the profile's
   bool hil = false;            ///< three processes over the link emulator (run_hil)
   bool zero_compute = false;   ///< link time only: compute is instantaneous in virtual time

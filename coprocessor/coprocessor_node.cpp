@@ -288,6 +288,7 @@ Bytes Coprocessor::process_split(PendingScan& pending) {
                            (T_world_body_prior * config_.T_body_lidar).linear(), config_);
     t_resample = now();
 
+    uint32_t member_index = 0;  // in stream order, for the residual dither
     for (const auto& bucket : buckets) {
       if (config_.quantizer.encoding == protocol::MeasurementEncoding::kFloat32) {
         for (const uint32_t i : bucket.members) {
@@ -301,7 +302,8 @@ Bytes Coprocessor::process_split(PendingScan& pending) {
       group.key = bucket.key;
       for (const uint32_t i : bucket.members) {
         protocol::QuantizedMember member;
-        member.z_code = quantizer.residual_code(rq[i].z_m);
+        member.z_code =
+            quantizer.dithered_residual_code(rq[i].z_m, pending.scan_id, member_index++);
         quantizer.point_codes(rq[i].p_lidar, member.p_code);
         group.members.push_back(member);
       }

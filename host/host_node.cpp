@@ -13,7 +13,8 @@ namespace qlio::host {
 
 std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measurements& measurements,
                                                        const protocol::QuantizerParams& params,
-                                                       const Eigen::Isometry3d& T_body_lidar) {
+                                                       const Eigen::Isometry3d& T_body_lidar,
+                                                       uint32_t scan_id) {
   std::vector<QuantizedResidual> residuals;
   for (const auto& m : measurements.floats) {
     const double z = m.residual_m;
@@ -26,7 +27,8 @@ std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measureme
     const Eigen::Vector3d normal = quantizer.bucket_normal(group.key);
     for (const auto& member : group.members) {
       const Eigen::Vector3d p_lidar = quantizer.point_vector(member.p_code);
-      const auto interval = quantizer.residual_interval(member.z_code);
+      const auto interval = quantizer.dithered_residual_interval(
+          member.z_code, scan_id, static_cast<uint32_t>(residuals.size()));
       residuals.push_back({T_body_lidar * p_lidar, normal, interval.lo_m, interval.hi_m});
     }
   }
@@ -201,7 +203,8 @@ Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t
   report.message_bytes = bytes;
   report.groups = measurements.groups.size();
   const double t0 = now();
-  const auto residuals = dequantize_measurements(measurements, *params_, config_.T_body_lidar);
+  const auto residuals =
+      dequantize_measurements(measurements, *params_, config_.T_body_lidar, message.header.scan_id);
   report.measurements = residuals.size();
   const double t_dequantized = now();
   QuantizedUpdateConfig update = config_.update;

@@ -135,6 +135,7 @@ void read_qlio_key(const YamlSection& s, const std::string& key, const YAML::Nod
   if (key == "rq_mode") {
     q.mode = s.parse_enum(key, n, protocol::kRqModeNames);
   }
+  if (key == "dither") q.dither = s.scalar<bool>(key, n);
   if (key == "ds0_m") rs.ds0_m = s.number_in(key, n, 0.0, 100.0);
   if (key == "alpha") rs.alpha = s.number_in(key, n, 0.0, 100.0);
   if (key == "seed") rs.seed = static_cast<uint64_t>(positive_int(s, key, n, 1 << 30));
@@ -172,13 +173,14 @@ void read_qlio_key(const YamlSection& s, const std::string& key, const YAML::Nod
 }
 
 void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& profile) {
-  read_section(root, source, "qlio",
-               {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "r_gate_m", "rq_mode", "ds0_m", "alpha",
-                "seed", "refine_iterations", "residual_anchor", "estimator", "host_point_var_m2",
-                "max_message_bytes", "motion_samples", "prior_spread", "plane_threshold_m"},
-               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
-                 read_qlio_key(s, key, n, profile);
-               });
+  read_section(
+      root, source, "qlio",
+      {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "r_gate_m", "rq_mode", "dither", "ds0_m", "alpha",
+       "seed", "refine_iterations", "residual_anchor", "estimator", "host_point_var_m2",
+       "max_message_bytes", "motion_samples", "prior_spread", "plane_threshold_m"},
+      [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+        read_qlio_key(s, key, n, profile);
+      });
 }
 
 }  // namespace

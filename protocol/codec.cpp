@@ -179,6 +179,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           w.write_f64(b.params.r_gate_m);
           w.write_u8(static_cast<uint8_t>(b.params.mode));
           w.write_u8(static_cast<uint8_t>(b.params.encoding));
+          w.write_u8(b.params.dither ? 1 : 0);
         } else if constexpr (std::is_same_v<T, PoseRequest>) {
           w.write_i64(b.t_k.ns);
         } else if constexpr (std::is_same_v<T, PoseResponse>) {
@@ -324,13 +325,15 @@ bool read_prior(BodyReader& r, PoseResponse& b) {
 }
 
 bool read_handshake(BodyReader& r, Handshake& out) {
-  uint8_t l_p = 0, l_n = 0, l_z = 0, mode = 0, encoding = 0;
+  uint8_t l_p = 0, l_n = 0, l_z = 0, mode = 0, encoding = 0, dither = 0;
   QuantizerParams& p = out.params;
   if (!r.u8(l_p, "l_p") || !r.u8(l_n, "l_n") || !r.u8(l_z, "l_z") || !r.f64(p.r_max_m, "r_max_m") ||
       !r.f64(p.r_thr_m, "r_thr_m") || !r.f64(p.r_gate_m, "r_gate_m") || !r.u8(mode, "mode") ||
-      !r.u8(encoding, "encoding")) {
+      !r.u8(encoding, "encoding") || !r.u8(dither, "dither")) {
     return false;
   }
+  if (dither > 1) return r.fail("dither flag " + std::to_string(dither) + " is not 0 or 1");
+  p.dither = dither == 1;
   p.l_p = l_p;
   p.l_n = l_n;
   p.l_z = l_z;

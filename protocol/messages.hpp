@@ -15,9 +15,10 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 4;  ///< 2: POSE_RESPONSE carries intra-scan motion;
+inline constexpr uint8_t kProtocolVersion = 5;  ///< 2: POSE_RESPONSE carries intra-scan motion;
                                                 ///< 3: HANDSHAKE carries the residual gate;
-                                                ///< 4: POSE_RESPONSE carries the prior's spread
+                                                ///< 4: POSE_RESPONSE carries the prior's spread;
+                                                ///< 5: HANDSHAKE carries the residual dither
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -66,6 +67,13 @@ struct QuantizerParams {
   double r_gate_m = 0.0;
   RqMode mode = RqMode::kNormal;
   MeasurementEncoding encoding = MeasurementEncoding::kQuantized;
+  /// Subtractive dither of the residual code (an extension; the paper has none): each member's
+  /// residual is coded with a pseudo-random offset of up to half a cell that both ends derive
+  /// from the scan id and the member's index (Quantizer::residual_dither_m), and the far end
+  /// takes it off the cell again. The interval still holds the residual exactly, but the cell
+  /// edges differ from member to member, so that many members of one plane resolve its offset
+  /// finer than a cell. kNormal mode only; the float32 encoding does not use it.
+  bool dither = false;
 
   bool operator==(const QuantizerParams&) const = default;
 };

@@ -79,6 +79,9 @@ void validate(const QuantizerParams& params) {
         "QuantizerParams.encoding = " + std::to_string(static_cast<int>(params.encoding)) +
         " is not a MeasurementEncoding");
   }
+  if (params.dither && params.mode != RqMode::kNormal) {
+    throw std::invalid_argument("QuantizerParams.dither needs mode kNormal (the signed residual)");
+  }
 }
 
 void canonical_normal(Eigen::Vector3d& u, double& z) {
@@ -112,6 +115,25 @@ Interval Quantizer::residual_interval(uint32_t code) const {
   const double gate_m = residual_gate_m();
   if (code == 0 && params_.mode == RqMode::kNormal) cell.lo_m = std::min(cell.lo_m, -gate_m);
   if (code >= residual_.max_code()) cell.hi_m = std::max(cell.hi_m, gate_m);
+  return cell;
+}
+
+double Quantizer::residual_dither_m(uint32_t scan_id, uint32_t index) const {
+  if (!params_.dither) return 0.0;
+  // splitmix64 (Steele, Lea, Flood 2014): one step from the state scan_id << 32 | index.
+  uint64_t h = ((uint64_t{scan_id} << 32) | index) + 0x9e3779b97f4a7c15ull;
+  h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ull;
+  h = (h ^ (h >> 27)) * 0x94d049bb133111ebull;
+  h ^= h >> 31;
+  return residual_.step() * (static_cast<double>(h >> 11) * 0x1.0p-53 - 0.5);
+}
+
+Interval Quantizer::dithered_residual_interval(uint32_t code, uint32_t scan_id,
+                                               uint32_t index) const {
+  const double d = residual_dither_m(scan_id, index);
+  Interval cell = residual_interval(code);
+  cell.lo_m -= d;
+  cell.hi_m -= d;
   return cell;
 }
 

@@ -49,7 +49,7 @@ class UniformQuantizer {
 /// Throws std::invalid_argument naming the offending field when `params` is out of range:
 /// l_p in [1, 16], l_n in [1, 8] (the 3 l_n-bit key fits 24 bits), l_z in [1, 8], r_max_m and
 /// r_thr_m finite and > 0, r_gate_m 0 or finite and >= r_thr_m, mode and encoding known enum
-/// values.
+/// values, dither only in kNormal mode.
 void validate(const QuantizerParams& params);
 
 /// Flips the plane normal u and the signed residual z together into the canonical hemisphere:
@@ -83,6 +83,18 @@ class Quantizer {
   /// The interval the residual lies in given its code: the cell, except that with a gate beyond
   /// r_thr (QuantizerParams.r_gate_m) the end cells reach the gate (the saturated residuals).
   Interval residual_interval(uint32_t code) const;
+  /// The dither of member `index` (0-based, in stream order over all groups) of scan `scan_id`'s
+  /// MEASUREMENTS: 0 unless params.dither; else d = step (u - 1/2), u = (h >> 11) 2^-53 for
+  /// h = splitmix64(scan_id << 32 | index), uniform in [-step / 2, step / 2). The sender codes
+  /// z + d; dithered_residual_interval takes d off the cell.
+  double residual_dither_m(uint32_t scan_id, uint32_t index) const;
+  /// residual_code(z + residual_dither_m(scan_id, index)).
+  uint32_t dithered_residual_code(double z_m, uint32_t scan_id, uint32_t index) const {
+    return residual_code(z_m + residual_dither_m(scan_id, index));
+  }
+  /// residual_interval(code) shifted by -residual_dither_m(scan_id, index): the interval that
+  /// holds the residual dithered_residual_code coded.
+  Interval dithered_residual_interval(uint32_t code, uint32_t scan_id, uint32_t index) const;
   /// The gate in effect: r_gate_m, or r_thr_m when r_gate_m is 0.
   double residual_gate_m() const {
     return params_.r_gate_m > 0.0 ? params_.r_gate_m : params_.r_thr_m;

@@ -634,6 +634,49 @@ TEST_F(CoprocessorRoom, ResidualsAnchoredAtTheRefinedPoseAreExactForTheHostAtTha
   EXPECT_GT(worst_error_at_truth(ResidualAnchor::kPrior), 1e-3);
 }
 
+// With the dither on, the co-processor codes each residual with its member's dither and the
+// host's dequantization takes it off again: every interval holds the residual the float32
+// encoding sends for the same member (the same associations in the same order), and the codes
+// differ from the undithered ones on a good share of the members.
+TEST_F(CoprocessorRoom, DitheredCodesDequantizeToIntervalsHoldingTheResiduals) {
+  config_.quantizer.r_thr_m = 0.04;  // l_z = 2: cells of 2 cm
+  config_.quantizer.r_gate_m = 0.3;
+  const auto measurements_of = [&](bool dither, protocol::MeasurementEncoding encoding) {
+    config_.quantizer.dither = dither;
+    config_.quantizer.encoding = encoding;
+    Coprocessor node(config_);
+    const protocol::Message message = run_two_scans(node);
+    return std::pair{std::get<protocol::Measurements>(message.body), message.header.scan_id};
+  };
+  const auto [floats, float_scan] = measurements_of(false, protocol::MeasurementEncoding::kFloat32);
+  const auto [plain, plain_scan] =
+      measurements_of(false, protocol::MeasurementEncoding::kQuantized);
+  const auto [dithered, scan_id] = measurements_of(true, protocol::MeasurementEncoding::kQuantized);
+  const auto intervals =
+      host::dequantize_measurements(dithered, params(), config_.T_body_lidar, scan_id);
+  ASSERT_GT(intervals.size(), 500u);
+  ASSERT_EQ(floats.floats.size(), intervals.size());
+  for (std::size_t i = 0; i < intervals.size(); ++i) {
+    const double z = floats.floats[i].residual_m;  // float32: within 1e-8 m of the coded value
+    EXPECT_LE(intervals[i].z_lo_m, z + 1e-7) << i;
+    EXPECT_GE(intervals[i].z_hi_m, z - 1e-7) << i;
+  }
+  // Member i's code is that of its residual plus the dither of (scan_id, i), in stream order.
+  const protocol::Quantizer q(params());
+  std::size_t changed = 0, mismatched = 0;
+  uint32_t i = 0;
+  for (std::size_t g = 0; g < plain.groups.size(); ++g) {
+    for (std::size_t j = 0; j < plain.groups[g].members.size(); ++j, ++i) {
+      const uint32_t code = dithered.groups[g].members[j].z_code;
+      changed += plain.groups[g].members[j].z_code != code;
+      mismatched += q.dithered_residual_code(floats.floats[i].residual_m, scan_id, i) != code;
+    }
+  }
+  EXPECT_EQ(i, intervals.size());
+  EXPECT_LE(mismatched, 2u) << "only where float32 rounding crosses a cell edge";
+  EXPECT_GT(changed, 50u) << "the dither moves codes";
+}
+
 TEST_F(CoprocessorRoom, UnderACapTheFloatBaselineSendsTheMeasurementsQlioWould) {
   config_.budget.max_message_bytes = 600;  // well below the scan's ~1000 associations
   Coprocessor quantized_node(config_);

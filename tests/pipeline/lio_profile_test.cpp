@@ -46,6 +46,7 @@ TEST(LioProfile, AbsentSectionsKeepDefaults) {
   const CentralConfig defaults;
   EXPECT_EQ(p.refine.iterations, 0) << "the paper's single association unless asked";
   EXPECT_EQ(p.host_point_var_m2, 0.0);
+  EXPECT_FALSE(p.quantizer.dither) << "the paper codes without dither";
   EXPECT_EQ(p.coprocessor_plane_threshold_m, 0.0) << "unset: the central mapping's";
   EXPECT_FALSE(p.prior_spread) << "the paper sends no covariance unless asked";
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kPrior);
@@ -70,6 +71,7 @@ qlio:
   host_point_var_m2: 0.0005
   r_thr_m: 0.03
   r_gate_m: 0.12
+  dither: true
   prior_spread: true
   plane_threshold_m: 0.05
 )";
@@ -80,6 +82,7 @@ qlio:
   EXPECT_EQ(p.update_method, host::QuantizedUpdateMethod::kQmapSequential);
   EXPECT_DOUBLE_EQ(p.quantizer.r_thr_m, 0.03);
   EXPECT_DOUBLE_EQ(p.quantizer.r_gate_m, 0.12);
+  EXPECT_TRUE(p.quantizer.dither);
   EXPECT_TRUE(p.prior_spread);
   EXPECT_DOUBLE_EQ(p.coprocessor_plane_threshold_m, 0.05);
   EXPECT_DOUBLE_EQ(p.central.association.plane_threshold_m, 0.1) << "central keeps its own";
@@ -115,6 +118,9 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  estimator: gaussian\n",
                "qlio.estimator: unknown value 'gaussian' (valid: qmap, qmap-seq, midpoint)");
   expect_error("qlio:\n  host_point_var_m2: 0\n", "qlio.host_point_var_m2: must be in");
+  expect_error("qlio:\n  dither: yes please\n", "qlio.dither: cannot read");
+  expect_error("qlio:\n  dither: true\n  rq_mode: residual\n",
+               "qlio: QuantizerParams.dither needs mode kNormal");
   expect_error("qlio:\n  plane_threshold_m: 0\n", "qlio.plane_threshold_m: must be in");
   expect_error("qlio:\n  r_thr_m: 0.05\n  r_gate_m: 0.04\n",
                "bad.yaml: qlio: QuantizerParams.r_gate_m = 0.040000 must be 0");

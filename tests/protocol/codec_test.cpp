@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x04, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v4, MEASUREMENTS, seq, scan 7
+    0x05, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v5, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x04, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x05, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -83,15 +83,28 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   p.encoding = MeasurementEncoding::kFloat32;
   p.r_gate_m = 0.1;
   const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
-  EXPECT_EQ(bytes, (Bytes{0x04, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+  EXPECT_EQ(bytes, (Bytes{0x05, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
                           0x0C, 0x03, 0x02,                                // l_p l_n l_z
                           0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
                           0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
                           0x3F, 0xB9, 0x99, 0x99, 0x99, 0x99, 0x99, 0x9A,  // gate 0.1
-                          0x01, 0x01}));                                   // mode, encoding
+                          0x01, 0x01, 0x00}));                             // mode, encoding, dither
   const DecodeResult r = decode(bytes, QuantizerParams{});
   ASSERT_TRUE(r) << r.error;
   EXPECT_EQ(std::get<Handshake>(r.message->body).params, p);
+
+  QuantizerParams dithered;  // kNormal
+  dithered.dither = true;
+  Bytes with_dither = encode(make(Handshake{dithered}, 1, 0), {});
+  ASSERT_EQ(with_dither.size(), 8u + 30u);
+  EXPECT_EQ(with_dither.back(), 0x01);
+  const DecodeResult d = decode(with_dither, QuantizerParams{});
+  ASSERT_TRUE(d) << d.error;
+  EXPECT_EQ(std::get<Handshake>(d.message->body).params, dithered);
+  with_dither.back() = 2;
+  EXPECT_EQ(decode_error(with_dither, {}), "HANDSHAKE: dither flag 2 is not 0 or 1");
+  dithered.mode = RqMode::kResidualVector;  // the dither needs the signed residual
+  EXPECT_THROW(encode(make(Handshake{dithered}, 1, 0), {}), std::invalid_argument);
 }
 
 Eigen::Isometry3d pose(double angle, const Eigen::Vector3d& axis, const Eigen::Vector3d& t) {
@@ -135,7 +148,7 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
     std::size_t size;
   };
   const Case cases[] = {
-      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 2},
+      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 3},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
       {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 21 * 4},
       {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1 + 1},
@@ -226,13 +239,15 @@ TEST(Codec, TruncationErrorsNameTheField) {
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
   bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 4)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 5)");
   bytes[0] = 2;  // version 2 had no residual gate in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 4)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 5)");
   bytes[0] = 3;  // version 3 had no prior spread in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 4)");
-  bytes[0] = 5;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 5 (expected 4)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 5)");
+  bytes[0] = 4;  // version 4 had no dither flag in HANDSHAKE
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 5)");
+  bytes[0] = 6;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 6 (expected 5)");
   for (uint8_t type : {0, 8, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;

@@ -119,6 +119,63 @@ TEST(Quantizer, ResidualIntervalContainsTheResidual) {
   }
 }
 
+// The dither sequence is splitmix64 (oracle: its published first output from state 0,
+// 0xE220A8397B1DCDAF), scaled to [-step / 2, step / 2); over many members it is uniform there.
+TEST(Quantizer, TheDitherIsSplitmix64UniformOverOneCell) {
+  QuantizerParams p = params(12, 3, 2);
+  p.r_thr_m = 0.04;  // cells of 2 cm
+  EXPECT_EQ(Quantizer(p).residual_dither_m(0, 0), 0.0) << "off unless asked";
+  p.dither = true;
+  const Quantizer q(p);
+  const double step = q.residual_quantizer().step();
+  ASSERT_DOUBLE_EQ(step, 0.02);
+  const double u0 = static_cast<double>(0xE220A8397B1DCDAFull >> 11) * std::ldexp(1.0, -53);
+  EXPECT_EQ(q.residual_dither_m(0, 0), step * (u0 - 0.5));
+  EXPECT_EQ(q.residual_dither_m(7, 3), q.residual_dither_m(7, 3)) << "a function of its inputs";
+  EXPECT_NE(q.residual_dither_m(7, 3), q.residual_dither_m(8, 3));
+  EXPECT_NE(q.residual_dither_m(7, 3), q.residual_dither_m(7, 4));
+  constexpr int kBins = 10, kDraws = 20000;
+  std::vector<int> histogram(kBins, 0);
+  double sum = 0.0;
+  for (uint32_t i = 0; i < kDraws; ++i) {
+    const double d = q.residual_dither_m(1000 + i / 300, i % 300);
+    ASSERT_GE(d, -0.5 * step);
+    ASSERT_LT(d, 0.5 * step);
+    sum += d;
+    ++histogram[static_cast<size_t>((d / step + 0.5) * kBins)];
+  }
+  for (const int count : histogram) EXPECT_NEAR(count, kDraws / kBins, 5 * 30) << "5 sigma";
+  EXPECT_NEAR(sum / kDraws, 0.0, 5 * step / std::sqrt(12.0 * kDraws));
+}
+
+// Subtractive dither: the interval still holds the residual, and the reconstruction error z -
+// midpoint is uniform over a cell whatever z is, so the midpoints of one constant residual
+// average to it; without dither every midpoint is the cell's (1.7 mm off for 8.3 mm). (The end
+// cells reach the gate, so the average is taken where z + d stays in the inner cells.)
+TEST(Quantizer, DitheredIntervalsHoldTheResidualAndTheirMidpointsAverageToIt) {
+  QuantizerParams p = params(12, 3, 2);
+  p.r_thr_m = 0.04;
+  p.r_gate_m = 0.3;
+  p.dither = true;
+  const Quantizer q(p);
+  for (const double z : {0.0083, -0.0061, 0.0, 0.013, 0.019999, -0.0371, -0.25}) {
+    double sum = 0.0;
+    constexpr int kMembers = 4000;
+    for (uint32_t i = 0; i < kMembers; ++i) {
+      const Interval in = q.dithered_residual_interval(q.dithered_residual_code(z, 42, i), 42, i);
+      ASSERT_LE(in.lo_m, z) << z << " " << i;
+      ASSERT_GT(in.hi_m, z) << z << " " << i;
+      sum += 0.5 * (in.lo_m + in.hi_m);
+    }
+    if (std::abs(z) <= 0.01) {
+      EXPECT_NEAR(sum / kMembers, z, 4 * 0.02 / std::sqrt(12.0 * kMembers)) << z;
+    }
+  }
+  const Quantizer plain(params(12, 3, 2));
+  EXPECT_EQ(plain.dithered_residual_interval(plain.residual_code(0.0083), 42, 5),
+            plain.residual_interval(plain.residual_code(0.0083)));
+}
+
 TEST(Quantizer, AcceptsResidualStrictlyInsideThreshold) {
   const Quantizer q(params(12, 3, 2));
   EXPECT_TRUE(q.accepts_residual(0.0799));
@@ -256,6 +313,10 @@ TEST(QuantizerParamsValidation, NamesTheField) {
   p = {};
   p.l_z = 0;
   EXPECT_THAT(message(p), HasSubstr("l_z = 0"));
+  p = {};
+  p.dither = true;
+  p.mode = RqMode::kResidualVector;
+  EXPECT_THAT(message(p), HasSubstr("dither needs mode kNormal"));
   p = {};
   p.r_max_m = 0.0;
   EXPECT_THAT(message(p), HasSubstr("r_max_m"));
