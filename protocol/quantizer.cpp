@@ -134,6 +134,10 @@ Interval Quantizer::dithered_residual_interval(uint32_t code, uint32_t scan_id,
   Interval cell = residual_interval(code);
   cell.lo_m -= d;
   cell.hi_m -= d;
+  // The gate bounds z itself, so the end cells' outer edges stay at it (z + d may have been
+  // clamped into an end cell from beyond the quantizer's range).
+  if (d != 0.0 && code == 0) cell.lo_m = -residual_gate_m();
+  if (d != 0.0 && code >= residual_.max_code()) cell.hi_m = residual_gate_m();
   return cell;
 }
 

@@ -92,8 +92,8 @@ class Quantizer {
   uint32_t dithered_residual_code(double z_m, uint32_t scan_id, uint32_t index) const {
     return residual_code(z_m + residual_dither_m(scan_id, index));
   }
-  /// residual_interval(code) shifted by -residual_dither_m(scan_id, index): the interval that
-  /// holds the residual dithered_residual_code coded.
+  /// residual_interval(code) shifted by -residual_dither_m(scan_id, index), the end cells' outer
+  /// edges kept at the gate: the interval that holds the residual dithered_residual_code coded.
   Interval dithered_residual_interval(uint32_t code, uint32_t scan_id, uint32_t index) const;
   /// The gate in effect: r_gate_m, or r_thr_m when r_gate_m is 0.
   double residual_gate_m() const {

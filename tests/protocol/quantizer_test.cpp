@@ -158,7 +158,7 @@ TEST(Quantizer, DitheredIntervalsHoldTheResidualAndTheirMidpointsAverageToIt) {
   p.r_gate_m = 0.3;
   p.dither = true;
   const Quantizer q(p);
-  for (const double z : {0.0083, -0.0061, 0.0, 0.013, 0.019999, -0.0371, -0.25}) {
+  for (const double z : {0.0083, -0.0061, 0.0, 0.013, 0.019999, -0.0371, -0.25, 0.2999, -0.2999}) {
     double sum = 0.0;
     constexpr int kMembers = 4000;
     for (uint32_t i = 0; i < kMembers; ++i) {
@@ -169,6 +169,18 @@ TEST(Quantizer, DitheredIntervalsHoldTheResidualAndTheirMidpointsAverageToIt) {
     }
     if (std::abs(z) <= 0.01) {
       EXPECT_NEAR(sum / kMembers, z, 4 * 0.02 / std::sqrt(12.0 * kMembers)) << z;
+    }
+  }
+  // A closed quantizer (the gate at r_thr): z + d beyond the range clamps into an end cell, whose
+  // interval still reaches the gate.
+  p.r_gate_m = 0.0;
+  const Quantizer closed(p);
+  for (uint32_t i = 0; i < 200; ++i) {
+    for (const double z : {0.0399, -0.0399}) {
+      const Interval in =
+          closed.dithered_residual_interval(closed.dithered_residual_code(z, 3, i), 3, i);
+      ASSERT_LE(in.lo_m, z) << i;
+      ASSERT_GT(in.hi_m, z) << i;
     }
   }
   const Quantizer plain(params(12, 3, 2));
