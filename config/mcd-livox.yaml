@@ -50,8 +50,8 @@ qlio:
   r_gate_m: 0.3            # residual gate |z| < r_gate; the end cells saturate up to it (0: r_thr, the paper;
                            # 0.1 dropped the large residuals at the prior: bench/README.md)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
-  # dither unset: off. Subtractive dither of the residual code helps day10 (paired 0.97) and
-  # costs night08 (1.07): neutral over the six sequences (bench/README.md)
+  # dither unset: off. Subtractive dither of the residual code helps day10 (paired 0.97) and is
+  # neutral over the six sequences (1.00, bench/README.md)
   ds0_m: 0.4               # rQ resampling base voxel ds_0
   alpha: 0.0               # rQ resampling distance penalty (paper: 1.2); 0: the 2 ds_0 voxels are the candidates of the cap
   seed: 1                  # rQ resampling pick
