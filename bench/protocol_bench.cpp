@@ -59,7 +59,8 @@ void BM_DecodeMeasurements(benchmark::State& state) {
     const DecodeResult decoded = decode(encoded, params);
     if (!decoded) state.SkipWithError(decoded.error.c_str());
     const auto residuals = host::dequantize_measurements(
-        std::get<Measurements>(decoded.message->body), params, Eigen::Isometry3d::Identity());
+        std::get<Measurements>(decoded.message->body), params, Eigen::Isometry3d::Identity(),
+        decoded.message->header.scan_id);
     benchmark::DoNotOptimize(residuals.data());
   }
   state.counters["bytes"] = static_cast<double>(encoded.size());

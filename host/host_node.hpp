@@ -55,11 +55,12 @@ struct HostScanReport {
 
 /// Turns one decoded MEASUREMENTS message into the estimator's interval residuals: each member's
 /// dequantized LiDAR point in the body frame, its bucket's normal, and its residual interval
-/// (with params.dither, the cell less the dither of scan `scan_id`'s member, in stream order).
+/// (with params.dither, the cell less the dither of scan `scan_id`'s member, in stream order;
+/// the scan id is the MEASUREMENTS header's).
 std::vector<QuantizedResidual> dequantize_measurements(const protocol::Measurements& measurements,
                                                        const protocol::QuantizerParams& params,
                                                        const Eigen::Isometry3d& T_body_lidar,
-                                                       uint32_t scan_id = 0);
+                                                       uint32_t scan_id);
 
 /// The host of the paper's Sec. III-A, sans-IO: IMU samples and message bytes in, bytes out.
 /// It acknowledges the co-processor's HANDSHAKE once its IMU is initialized; answers

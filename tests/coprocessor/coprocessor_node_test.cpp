@@ -619,8 +619,9 @@ TEST_F(CoprocessorRoom, ResidualsAnchoredAtTheRefinedPoseAreExactForTheHostAtTha
     config_.refine.anchor = anchor;
     Coprocessor node(config_);
     const protocol::Message message = run_two_scans(node);
-    const auto residuals = host::dequantize_measurements(
-        std::get<protocol::Measurements>(message.body), params(), config_.T_body_lidar);
+    const auto residuals =
+        host::dequantize_measurements(std::get<protocol::Measurements>(message.body), params(),
+                                      config_.T_body_lidar, message.header.scan_id);
     EXPECT_GT(residuals.size(), 900u);
     double worst_m = 0.0;
     for (const host::QuantizedResidual& m : residuals) {

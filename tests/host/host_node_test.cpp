@@ -61,6 +61,9 @@ const Eigen::Isometry3d& body_lidar() {
 // ---------------------------------------------------------------------------------------------
 // dequantize_measurements against the quantizer formulas of protocol/quantizer.hpp, written out.
 
+/// The scan id for dequantize_measurements where the quantizer has no dither (it then reads none).
+constexpr uint32_t kNoDitherScan = 0;
+
 /// Midpoint of code c of the uniform quantizer over [lo, hi) with `bits` bits.
 double midpoint(double lo, double hi, int bits, uint32_t c) {
   return lo + (c + 0.5) * (hi - lo) / std::ldexp(1.0, bits);
@@ -90,7 +93,7 @@ TEST(DequantizeMeasurements, QuantizedMembersBecomeBodyPointsBucketNormalsAndInt
       m.groups.push_back(group);
     }
     const std::vector<QuantizedResidual> residuals =
-        dequantize_measurements(m, params, body_lidar());
+        dequantize_measurements(m, params, body_lidar(), kNoDitherScan);
     ASSERT_EQ(residuals.size(), 15u);
     std::size_t i = 0;
     for (const auto& group : m.groups) {
@@ -124,7 +127,8 @@ TEST(DequantizeMeasurements, FloatsPassThrough) {
   protocol::Measurements m;
   m.floats.push_back({Eigen::Vector3f(1.5f, -2.25f, 3.f), Eigen::Vector3f(0.f, 3.f, 4.f), 0.0125f});
   m.floats.push_back({Eigen::Vector3f(-10.f, 0.5f, 7.f), Eigen::Vector3f(1.f, 0.f, 0.f), -0.5f});
-  const std::vector<QuantizedResidual> residuals = dequantize_measurements(m, params, body_lidar());
+  const std::vector<QuantizedResidual> residuals =
+      dequantize_measurements(m, params, body_lidar(), kNoDitherScan);
   ASSERT_EQ(residuals.size(), 2u);
   EXPECT_LT((residuals[0].p_body - body_lidar() * Eigen::Vector3d(1.5, -2.25, 3.0)).norm(), 1e-12);
   EXPECT_LT((residuals[0].normal_world - Eigen::Vector3d(0.0, 0.6, 0.8)).norm(), 1e-7);
@@ -134,7 +138,8 @@ TEST(DequantizeMeasurements, FloatsPassThrough) {
   EXPECT_EQ(residuals[1].normal_world, Eigen::Vector3d::UnitX());
   EXPECT_EQ(residuals[1].z_lo_m, -0.5);
   EXPECT_EQ(residuals[1].z_hi_m, -0.5);
-  EXPECT_TRUE(dequantize_measurements(protocol::Measurements{}, params, body_lidar()).empty());
+  EXPECT_TRUE(dequantize_measurements(protocol::Measurements{}, params, body_lidar(), kNoDitherScan)
+                  .empty());
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -193,9 +198,10 @@ class HostNodeFlow : public ::testing::Test {
     e.propagate_to(t1_, imu_sample(121));
     if (update) {
       e.apply_update([&](Belief& belief) {
-        return quantized_update(belief,
-                                dequantize_measurements(measurements(t1_), params_, body_lidar()),
-                                config_.update);
+        return quantized_update(
+            belief,
+            dequantize_measurements(measurements(t1_), params_, body_lidar(), kNoDitherScan),
+            config_.update);
       });
     }
     return e;
@@ -314,7 +320,8 @@ TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {
   // The oracle: the quantized update of the dequantized scan on the prior at t1.
   Belief posterior1 = *prior1;
   const UpdateResult result1 = quantized_update(
-      posterior1, dequantize_measurements(meas1, params_, body_lidar()), config_.update);
+      posterior1, dequantize_measurements(meas1, params_, body_lidar(), kNoDitherScan),
+      config_.update);
   ASSERT_TRUE(result1.applied);
   EXPECT_LT(pose_diff(state1.T_world_body, posterior1.x.T_world_body()), 1e-9);
   EXPECT_GT(pose_diff(state1.T_world_body, prior1->x.T_world_body()), 1e-3) << "the update moved";
@@ -341,7 +348,8 @@ TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {
             1e-9);
   // Independently: the in-order estimator updated at t1 and propagated on to t2.
   in_order.apply_update([&](Belief& belief) {
-    return quantized_update(belief, dequantize_measurements(meas1, params_, body_lidar()),
+    return quantized_update(belief,
+                            dequantize_measurements(meas1, params_, body_lidar(), kNoDitherScan),
                             config_.update);
   });
   for (int i = 121; i <= 160; ++i) in_order.add_imu(imu_sample(i));
