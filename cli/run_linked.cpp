@@ -192,10 +192,6 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
   const double encode_decode = mean(column(measured, &pipeline::LinkedScan::encode_ms)) +
                                mean(column(measured, &pipeline::LinkedScan::decode_ms));
   j["encode_decode_ms_mean"] = encode_decode;
-  if (!result.scans.empty()) {
-    const auto& last = result.scans.back();
-    (void)last;
-  }
   return j;
 }
 

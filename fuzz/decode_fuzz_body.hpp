@@ -89,6 +89,9 @@ inline std::vector<std::vector<uint8_t>> seed_messages() {
   QuantizerParams hs = all[1];
   add(Handshake{hs}, all[0], 1);
   add(Handshake{all[4]}, all[0], 7);  // with a residual gate beyond r_thr
+  QuantizerParams dithered;           // HANDSHAKE byte 29 set (protocol v5)
+  dithered.dither = true;
+  add(Handshake{dithered}, all[0], 9);
   add(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}, all[0], 2);
   PoseResponse response;
   response.t_k = common::Stamp{2'000'000'000};

@@ -2,7 +2,8 @@
 # Installs what is missing, builds, and runs every test. Exits non-zero on any failure.
 #   scripts/test.sh                 normal build in build/
 #   QLIO_SANITIZE=address,undefined scripts/test.sh   the same under ASan/UBSan (build-asan/)
-# The normal run ends with scripts/vcan-qemu.sh (SocketCAN and vcan inside a qemu VM).
+# The normal run ends with 60 s of the decoder's fuzzer (scripts/fuzz.sh, when clang++ is present)
+# and scripts/vcan-qemu.sh (SocketCAN and vcan inside a qemu VM).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/setup-deps.sh"
@@ -22,6 +23,13 @@ ctest --test-dir "$build_dir" --output-on-failure -j "$(nproc)" --timeout 900 -L
 echo "== ctest realtime ($build_dir)"
 ctest --test-dir "$build_dir" --output-on-failure -j "$(nproc)" --timeout 900 -L realtime \
   --repeat until-pass:3
+
+# The decoder's libFuzzer target (clang + libFuzzer + ASan in build-fuzz/, from a seed corpus of
+# valid messages): a crash or a broken decode property fails the run (normal build only).
+if [ -z "${QLIO_SANITIZE:-}" ] && command -v clang++ >/dev/null; then
+  echo "== scripts/fuzz.sh 60"
+  "$root/scripts/fuzz.sh" 60
+fi
 
 # vcan needs a kernel with CAN, which this machine's may not have: the SocketCAN tests, the
 # kernel's can-isotp and the daemons over vcan0 run in a qemu VM (normal build only).

@@ -7,6 +7,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -144,6 +145,67 @@ TEST(SweepCommand, EmitJobsSimulatesTheBagOnceAndSkipsFinishedRuns) {
   for (const auto& line : rest) EXPECT_EQ(line.find(lnlz_key(2, 3)), std::string::npos) << line;
   EXPECT_EQ(std::filesystem::last_write_time(bags / "night13.bag"), bag_time);
   EXPECT_EQ(again.err.find("simulating"), std::string::npos) << again.err;
+}
+
+// The other tables' jobs on both sensors, against the set the paper's tables call for: Table I's
+// five methods; l_n 1-3 and l_z 1-4 (Table III); l_p with and without rQrs on the OS1-128 only
+// (Table V); both rQ modes; QMAP, sequential QMAP and midpoint at l_z = 1 and 2. A configuration
+// two tables share (the default QLIO run) is listed once.
+TEST(SweepCommand, EmitJobsCoverEveryTableOnceOnBothSensors) {
+  TempDir dir;
+  const std::string out = (dir.path() / "sweep").string();
+  const CliRun run = run_qlio({"sweep", "--emit-jobs", "--no-bags", "--tables",
+                               "methods,ln,lz,lp,rqmode,estimator", "--sensors", "ouster,livox",
+                               "--sequences", "day02", "--lp-values", "3,6,12", "--duration", "5",
+                               "--out", out, "--qlio", "qlio"});
+  ASSERT_EQ(run.code, 0) << run.err;
+  // (profile, mode, l_p, l_n, l_z, rQ mode, rQrs, estimator); non-QLIO modes carry no quantizer.
+  using Config =
+      std::tuple<std::string, std::string, int, int, int, std::string, bool, std::string>;
+  std::set<Config> expected;
+  for (const std::string profile : {"mcd-ouster", "mcd-livox"}) {
+    for (const char* mode : {"central", "rqrs", "int8", "draco"}) {
+      expected.insert({profile, mode, 0, 0, 0, "", false, ""});
+    }
+    auto qlio = [&](int lp, int ln, int lz, const char* rq, bool rqrs, const char* est) {
+      expected.insert({profile, "qlio", lp, ln, lz, rq, rqrs, est});
+    };
+    qlio(12, 3, 2, "normal", true, "qmap");  // Table I's QLIO row
+    for (int ln = 1; ln <= 3; ++ln) qlio(12, ln, 2, "normal", true, "qmap");
+    for (int lz = 1; lz <= 4; ++lz) qlio(12, 3, lz, "normal", true, "qmap");
+    if (profile == "mcd-ouster") {
+      for (int lp : {3, 6, 12}) {
+        for (bool rqrs : {false, true}) qlio(lp, 3, 2, "normal", rqrs, "qmap");
+      }
+    }
+    qlio(12, 3, 2, "residual", true, "qmap");
+    for (int lz = 1; lz <= 2; ++lz) {
+      for (const char* est : {"qmap", "qmap-seq", "midpoint"}) qlio(12, 3, lz, "normal", true, est);
+    }
+  }
+  std::set<Config> listed;
+  const auto lines = lines_of(run.out);
+  for (const auto& line : lines) {
+    EXPECT_EQ(arg_after(line, "--source"), "sim:day02") << line;
+    EXPECT_EQ(arg_after(line, "--link"), "spi:10M") << line;
+    const std::string mode = arg_after(line, "--mode");
+    Config c{arg_after(line, "--profile"), mode, 0, 0, 0, "", false, ""};
+    if (mode == "qlio") {
+      c = {std::get<0>(c),
+           mode,
+           std::stoi(arg_after(line, "--lp")),
+           std::stoi(arg_after(line, "--ln")),
+           std::stoi(arg_after(line, "--lz")),
+           arg_after(line, "--rq-mode"),
+           line.find("--no-resample") == std::string::npos,
+           arg_after(line, "--estimator")};
+    } else {
+      EXPECT_EQ(line.find("--lz"), std::string::npos) << line;
+    }
+    EXPECT_TRUE(listed.insert(c).second) << "listed twice: " << line;
+  }
+  EXPECT_EQ(lines.size(), 35u);  // 4 + 16 on the OS1-128, 4 + 11 on the Mid-70
+  EXPECT_EQ(listed, expected);
 }
 
 // --collect reads the runs' summaries into sweep.csv (one row per job, its values or "missing")

@@ -483,6 +483,57 @@ TEST_F(CoprocessorRoom, QuantizedMeasurementsMatchAnIndependentRecomputation) {
   EXPECT_EQ(reports[0].groups, 3u);
 }
 
+// The residual-vector mode (the paper's text): a member's key is that of n = z u, its code that
+// of |z|. Geometrically, each group's reconstructed vector lies within half an axis cell of one
+// wall's (u . dp) u and its members' cells hold |u . dp| (one component, 0.02 m, is on a cell
+// edge); member by member the stream is the independent recomputation's.
+TEST_F(CoprocessorRoom, ResidualVectorModeKeysTheResidualVector) {
+  config_.quantizer.mode = protocol::RqMode::kResidualVector;
+  Coprocessor node(config_);
+  const protocol::Message m = run_two_scans(node);
+  const auto& meas = std::get<protocol::Measurements>(m.body);
+  const std::vector<Expected> expected =
+      expected_scan2(over_the_wire(T1_), over_the_wire(response2()));
+  ASSERT_GT(expected.size(), 1000u);
+
+  const protocol::Quantizer quantizer(params());
+  const double half_axis_cell_m = params().r_thr_m / (1 << params().l_n);  // 2 r_thr / 2^l_n / 2
+  ASSERT_EQ(meas.groups.size(), 3u) << "one key per wall: dp's three components";
+  for (const auto& group : meas.groups) {
+    const Eigen::Vector3d n_key = quantizer.bucket_vector(group.key);
+    int walls = 0;
+    for (int axis = 0; axis < 3; ++axis) {
+      const Eigen::Vector3d u = wall_normal(axis);
+      const double z = u.dot(dp_world_);
+      if ((n_key - z * u).cwiseAbs().maxCoeff() > half_axis_cell_m) continue;
+      ++walls;
+      for (const auto& member : group.members) {  // 2e-4 m: the residuals' error (above)
+        const protocol::Interval cell = quantizer.residual_interval(member.z_code);
+        EXPECT_LE(cell.lo_m, std::abs(z) + 2e-4);
+        EXPECT_GE(cell.hi_m, std::abs(z) - 2e-4);
+      }
+    }
+    EXPECT_EQ(walls, 1) << "key " << group.key;
+  }
+
+  std::map<uint32_t, std::vector<protocol::QuantizedMember>> by_key;
+  for (const Expected& e : expected) {
+    protocol::QuantizedMember member;
+    member.z_code = quantizer.residual_code(std::abs(e.z_m));
+    for (int axis = 0; axis < 3; ++axis)
+      member.p_code[axis] = quantizer.point_code(e.p_lidar[axis]);
+    by_key[quantizer.bucket_key(quantizer.residual_in_range(e.z_m) * e.normal_world)].push_back(
+        member);
+  }
+  ASSERT_EQ(by_key.size(), meas.groups.size());
+  std::size_t g = 0;
+  for (const auto& [key, expected_members] : by_key) {
+    EXPECT_EQ(meas.groups[g].key, key);
+    EXPECT_EQ(meas.groups[g].members, expected_members) << "group " << g;
+    ++g;
+  }
+}
+
 TEST_F(CoprocessorRoom, ResidualsOutsideTheRangeAreGatedOut) {
   // r_thr below two of the three |u . dp| (0.03, 0.02, 0.01): only the 0.01 m wall survives.
   config_.quantizer.r_thr_m = 0.015;

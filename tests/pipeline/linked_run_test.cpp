@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <bit>
 #include <cctype>
+#include <chrono>
 #include <cmath>
 #include <deque>
 #include <iostream>
@@ -571,19 +572,52 @@ TEST(LinkedRun, BaselineModesSendTheirFormats) {
   EXPECT_GE(measured + 1, runs[RunMode::kRqrs].scans.size());
 }
 
-// The split's accuracy target: on 10 s of simulated data QLIO with the default quantizer (l_p =
-// 12, l_n = 3, l_z = 2, rQrs on, QMAP) tracks within 5% of the float central baseline's ATE.
-// Measured here (10 s, the sequence's own noise, zero compute): day01 ATE 0.0243 m against
-// central's 0.0318 m (0.76). Over 10 s the other sequences' ratios are the noise draw at the
-// 1-3 cm level, so they are not asserted; the 60 s figures over 40 noise realizations are in
-// bench/README.md.
-TEST(LinkedRun, TenSecondSplitMatchesTheCentralAte) {
-  const Sequence& seq = sequence("mcd-livox", "day01", 10.0);
-  const LinkedResult central = run_linked(livox_config(RunMode::kCentral, "ideal"), seq);
-  const LinkedRunConfig qlio_config = livox_config(RunMode::kQlio, "ideal");
+// INT8 and Draco report what their codecs cost, measured with a wall clock: the co-processor's
+// compression (encode_ms) and the host's decompression (decode_ms) of every fused scan.
+TEST(LinkedRun, ScanCodecsReportTheirEncodeAndDecodeTimes) {
+  const Sequence& seq = sequence("mcd-livox", "day02", 2.0);
+  const StageClock wall = [] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+        .count();
+  };
+  for (const RunMode mode : {RunMode::kInt8, RunMode::kDraco}) {
+    SCOPED_TRACE(std::string(to_string(mode)));
+    const LinkedResult run = run_linked(livox_config(mode, "ideal"), seq, wall);
+    expect_all_fused(run, seq);
+    std::size_t fused = 0;
+    for (const LinkedScan& s : run.scans) {
+      if (!s.fused) continue;
+      ++fused;
+      EXPECT_GT(s.encode_ms, 0.0) << "scan " << s.scan_id;
+      EXPECT_GT(s.decode_ms, 0.0) << "scan " << s.scan_id;
+    }
+    EXPECT_GT(fused, 10u);
+  }
+}
+
+// The split's accuracy target at the shipped profiles: on 10 s of simulated data QLIO with l_p =
+// 12, l_n = 3, l_z = 2 (each profile's rQrs, byte cap, re-association and host update) tracks
+// within 5% of the float central baseline's ATE. Measured here (day01, the sequence's own noise,
+// zero compute): Mid-70 0.0245 m against central's 0.0318 m (0.77), OS1-128 0.0085 m against
+// 0.0188 m (0.45). Over 10 s the other sequences' single-draw ratios are the noise draw at the
+// 1-3 cm level (0.38-1.88 over the twelve sequence-sensor pairs), so they are not asserted; the
+// 60 s figures over 160 noise realizations are in bench/README.md.
+class TenSecondSplit : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(TenSecondSplit, MatchesTheCentralAteAtTheShippedProfile) {
+  const LioProfile profile = load_lio_profile(GetParam());
+  const Sequence& seq = sequence(GetParam(), "day01", 10.0);
+  auto config = [&](RunMode mode) {
+    LinkedRunConfig c = linked_run_config(profile, mode);
+    c.link = sim_link::parse_link_spec("ideal");
+    c.measured_compute = false;
+    return c;
+  };
+  const LinkedRunConfig qlio_config = config(RunMode::kQlio);
   ASSERT_EQ(qlio_config.quantizer.l_p, 12);
   ASSERT_EQ(qlio_config.quantizer.l_n, 3);
   ASSERT_EQ(qlio_config.quantizer.l_z, 2);
+  const LinkedResult central = run_linked(config(RunMode::kCentral), seq);
   const LinkedResult qlio = run_linked(qlio_config, seq);
   expect_all_fused(central, seq);
   expect_all_fused(qlio, seq);
@@ -596,15 +630,20 @@ TEST(LinkedRun, TenSecondSplitMatchesTheCentralAte) {
   EXPECT_LT(mc.ate_trans_m.rmse, 0.005 * mc.path_length_m);
   EXPECT_LE(mq.ate_trans_m.rmse, 1.05 * mc.ate_trans_m.rmse)
       << "qlio " << mq.ate_trans_m.rmse << " m, central " << mc.ate_trans_m.rmse << " m";
-  // Rotation is not within the target: 0.70 deg vs the central 0.057 deg here (day02: 0.23 vs
-  // 0.11 deg; rQrs-float 0.21 / 0.07 deg), with a per-metre RPE no worse than central's. Only a
-  // loose bound is asserted, so that a divergence fails.
+  // Rotation is not part of the target; a loose bound, so that a divergence fails.
   EXPECT_LT(mq.ate_rot_deg.rmse, 1.0);
   EXPECT_LT(mc.ate_rot_deg.rmse, 0.2);
-  std::cout << "day01 (Livox): ATE qlio " << mq.ate_trans_m.rmse << " m / " << mq.ate_rot_deg.rmse
-            << " deg, central " << mc.ate_trans_m.rmse << " m / " << mc.ate_rot_deg.rmse
-            << " deg, ratio " << mq.ate_trans_m.rmse / mc.ate_trans_m.rmse << "\n";
+  std::cout << GetParam() << " day01: ATE qlio " << mq.ate_trans_m.rmse << " m / "
+            << mq.ate_rot_deg.rmse << " deg, central " << mc.ate_trans_m.rmse << " m / "
+            << mc.ate_rot_deg.rmse << " deg, ratio " << mq.ate_trans_m.rmse / mc.ate_trans_m.rmse
+            << "\n";
 }
+
+INSTANTIATE_TEST_SUITE_P(Sensors, TenSecondSplit, ::testing::Values("mcd-livox", "mcd-ouster"),
+                         [](const ::testing::TestParamInfo<std::string>& info) {
+                           return info.param == "mcd-livox" ? std::string("Mid70")
+                                                            : std::string("OS1_128");
+                         });
 
 }  // namespace
 }  // namespace qlio::pipeline
