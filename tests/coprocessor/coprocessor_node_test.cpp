@@ -149,6 +149,28 @@ struct Expected {
   Eigen::Vector3d p_lidar;
 };
 
+using GroupsByKey = std::map<uint32_t, std::vector<protocol::QuantizedMember>>;
+
+/// The member a residual z at point p_lidar is coded as.
+protocol::QuantizedMember member_of(const protocol::Quantizer& q, double z_m,
+                                    const Eigen::Vector3d& p_lidar) {
+  protocol::QuantizedMember member;
+  member.z_code = q.residual_code(z_m);
+  for (int axis = 0; axis < 3; ++axis) member.p_code[axis] = q.point_code(p_lidar[axis]);
+  return member;
+}
+
+/// meas's groups are exactly `expected`: the same keys in order, the same members in order.
+void expect_groups(const protocol::Measurements& meas, const GroupsByKey& expected) {
+  ASSERT_EQ(expected.size(), meas.groups.size());
+  std::size_t g = 0;
+  for (const auto& [key, members] : expected) {
+    EXPECT_EQ(meas.groups[g].key, key);
+    EXPECT_EQ(meas.groups[g].members, members) << "group " << g;
+    ++g;
+  }
+}
+
 /// The two-scan scenario. Scan 1 (at kT1, sensor at rest at T1_) builds the map; scan 2 (at kT2,
 /// the body moved by T_rel_ during the sweep) is associated with it. The host's pose response for
 /// scan 2 gets the relative motion right but its previous posterior off by dp_world_, so every
@@ -454,21 +476,10 @@ TEST_F(CoprocessorRoom, QuantizedMeasurementsMatchAnIndependentRecomputation) {
 
   // Exactly the recomputation, member by member (resampling off: every in-range match, grouped
   // by key, in point order).
-  std::map<uint32_t, std::vector<protocol::QuantizedMember>> by_key;
-  for (const Expected& e : expected) {
-    protocol::QuantizedMember member;
-    member.z_code = quantizer.residual_code(e.z_m);
-    for (int axis = 0; axis < 3; ++axis)
-      member.p_code[axis] = quantizer.point_code(e.p_lidar[axis]);
-    by_key[e.key].push_back(member);
-  }
-  ASSERT_EQ(by_key.size(), meas.groups.size());
-  std::size_t g = 0;
-  for (const auto& [key, expected_members] : by_key) {
-    EXPECT_EQ(meas.groups[g].key, key);
-    EXPECT_EQ(meas.groups[g].members, expected_members) << "group " << g;
-    ++g;
-  }
+  GroupsByKey by_key;
+  for (const Expected& e : expected)
+    by_key[e.key].push_back(member_of(quantizer, e.z_m, e.p_lidar));
+  expect_groups(meas, by_key);
   EXPECT_EQ(members, expected.size());
   EXPECT_EQ(protocol::measurement_count(meas), expected.size());
 
@@ -516,22 +527,12 @@ TEST_F(CoprocessorRoom, ResidualVectorModeKeysTheResidualVector) {
     EXPECT_EQ(walls, 1) << "key " << group.key;
   }
 
-  std::map<uint32_t, std::vector<protocol::QuantizedMember>> by_key;
+  GroupsByKey by_key;
   for (const Expected& e : expected) {
-    protocol::QuantizedMember member;
-    member.z_code = quantizer.residual_code(std::abs(e.z_m));
-    for (int axis = 0; axis < 3; ++axis)
-      member.p_code[axis] = quantizer.point_code(e.p_lidar[axis]);
-    by_key[quantizer.bucket_key(quantizer.residual_in_range(e.z_m) * e.normal_world)].push_back(
-        member);
+    const uint32_t key = quantizer.bucket_key(quantizer.residual_in_range(e.z_m) * e.normal_world);
+    by_key[key].push_back(member_of(quantizer, std::abs(e.z_m), e.p_lidar));
   }
-  ASSERT_EQ(by_key.size(), meas.groups.size());
-  std::size_t g = 0;
-  for (const auto& [key, expected_members] : by_key) {
-    EXPECT_EQ(meas.groups[g].key, key);
-    EXPECT_EQ(meas.groups[g].members, expected_members) << "group " << g;
-    ++g;
-  }
+  expect_groups(meas, by_key);
 }
 
 TEST_F(CoprocessorRoom, ResidualsOutsideTheRangeAreGatedOut) {
