@@ -51,7 +51,8 @@ qlio:
                            # 0.1 dropped the large residuals at the prior: bench/README.md)
   rq_mode: normal          # normal (unit normal + signed residual) or residual (n = z u)
   # dither unset: off. Subtractive dither of the residual code helps day10 (paired 0.97) and is
-  # neutral over the six sequences (1.00, bench/README.md)
+  # neutral over the six sequences (1.00); with max_message_bytes 3000 as well day10 reads 1.08x
+  # (paired 0.93) but day02 1.07x on fresh realizations (bench/README.md, "Fresh realizations")
   ds0_m: 0.4               # rQ resampling base voxel ds_0
   alpha: 0.0               # rQ resampling distance penalty (paper: 1.2); 0: the 2 ds_0 voxels are the candidates of the cap
   seed: 1                  # rQ resampling pick
