@@ -9,6 +9,7 @@
 #include <iostream>
 
 #include "common/error.hpp"
+#include "common/steady_clock.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/limited_source.hpp"
 #include "dataset/metrics.hpp"
@@ -160,9 +161,7 @@ nlohmann::json read_json_file(const std::filesystem::path& path) {
   }
 }
 
-double wall_seconds() {
-  return std::chrono::duration<double>(Clock::now().time_since_epoch()).count();
-}
+double wall_seconds() { return common::steady_now_s(); }
 
 std::filesystem::path make_output_dir(const std::string& dir) {
   const std::filesystem::path out(dir);

@@ -20,6 +20,7 @@
 #include <system_error>
 #include <utility>
 
+#include "common/steady_clock.hpp"
 #include "link/errors.hpp"
 #include "link/frame_inbox.hpp"
 
@@ -133,9 +134,7 @@ struct PendingWrite {
   CanChannel::WriteHandler handler;
 };
 
-double steady_now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+using common::steady_now_s;
 
 }  // namespace
 

@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <system_error>
 
+#include "common/steady_clock.hpp"
 #include "link/errors.hpp"
 #include "link/spi_framing.hpp"
 #include "sim_link/link_config.hpp"
@@ -91,9 +92,7 @@ std::string SpiBridge::describe() const {
                      config_.link.socket_path);
 }
 
-double SpiBridge::now_s() const {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double SpiBridge::now_s() const { return common::steady_now_s(); }
 
 void SpiBridge::start() {
   if (started_ || ending_) return;

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <system_error>
 
+#include "common/steady_clock.hpp"
 #include "link/errors.hpp"
 #include "link/uart_transport.hpp"
 
@@ -53,9 +54,7 @@ std::string UartBridge::device_path(int end) const {
   return config_.link_paths[end].empty() ? ptys_[end].slave_path() : config_.link_paths[end];
 }
 
-double UartBridge::now_s() const {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double UartBridge::now_s() const { return common::steady_now_s(); }
 
 void UartBridge::start() {
   if (running_) return;

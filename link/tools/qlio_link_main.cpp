@@ -28,6 +28,7 @@
 #include <optional>
 #include <system_error>
 
+#include "common/steady_clock.hpp"
 #include "link/can_bridge.hpp"
 #include "link/can_bus_server.hpp"
 #include "link/capture.hpp"
@@ -314,14 +315,11 @@ int run_spi(const Options& o, const qlio::sim_link::LinkConfig& link) {
     failure = error;
     io.stop();
   });
-  const double start_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  const double start_s = qlio::common::steady_now_s();
   bridge.start();
   wait_for_signal(io, [&] { bridge.close(); });
   bridge.close();
-  const double span_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count() -
-      start_s;
+  const double span_s = qlio::common::steady_now_s() - start_s;
   const qlio::link::SpiBridgeStats& s = bridge.stats();
   write_text(o.report,
              fmt::format("{{\"link\": \"{}\", \"impairments\": \"{}\", \"spi_master\": \"{}\", "

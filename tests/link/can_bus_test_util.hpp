@@ -18,6 +18,7 @@
 #include <utility>
 #include <vector>
 
+#include "common/steady_clock.hpp"
 #include "link/can_bus_server.hpp"
 #include "link/can_channel.hpp"
 #include "link/can_frame.hpp"
@@ -34,10 +35,8 @@ inline std::string unique_socket_path() {
   return path.string();
 }
 
-/// Seconds of the steady clock, the time base of the CAN bus records.
-inline double steady_now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+/// The steady clock, the time base of the CAN bus records.
+using common::steady_now_s;
 
 /// A CanBusServer running on its own io_context thread. Its records (capture hook) and stats
 /// are read after stop().

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <bit>
 #include <cctype>
-#include <chrono>
 #include <cmath>
 #include <deque>
 #include <iostream>
@@ -16,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "common/steady_clock.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/sim_source.hpp"
 #include "pipeline/lio_profile.hpp"
@@ -576,10 +576,7 @@ TEST(LinkedRun, BaselineModesSendTheirFormats) {
 // compression (encode_ms) and the host's decompression (decode_ms) of every fused scan.
 TEST(LinkedRun, ScanCodecsReportTheirEncodeAndDecodeTimes) {
   const Sequence& seq = sequence("mcd-livox", "day02", 2.0);
-  const StageClock wall = [] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
-        .count();
-  };
+  const StageClock wall = common::steady_now_s;
   for (const RunMode mode : {RunMode::kInt8, RunMode::kDraco}) {
     SCOPED_TRACE(std::string(to_string(mode)));
     const LinkedResult run = run_linked(livox_config(mode, "ideal"), seq, wall);
