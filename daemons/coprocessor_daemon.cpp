@@ -28,25 +28,20 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
          {"measurements", s.node.measurements},
          {"message_bytes", s.node.message_bytes}});
   }
-  return {{"node", "coprocessor"},
-          {"transport", r.transport_name},
-          {"scans_replayed", r.scans_replayed},
-          {"scans_before_link", r.scans_before_link},
-          {"handshakes_sent", r.handshakes_sent},
-          {"scans_fused", r.scans_fused},
-          {"scans_abandoned", r.scans_abandoned},
-          {"last_abandoned", r.last_abandoned},
-          {"latency", to_json(r.latency)},
-          {"transport_stats", to_json(r.transport)},
-          {"rejected_messages", r.rejected_messages},
-          {"send_errors", r.send_errors},
-          {"sends_lost", r.sends_lost},
-          {"timed_out", r.timed_out},
-          {"max_replay_late_ms", r.max_replay_late_ms},
-          {"replay_start_steady_ns", r.replay_start_steady_ns},
-          {"clock_offset", r.clock_offset ? to_json(*r.clock_offset) : nlohmann::json()},
-          {"pings_lost", r.pings_lost},
-          {"scans", scans}};
+  nlohmann::json json = {
+      {"node", "coprocessor"},
+      {"scans_replayed", r.scans_replayed},
+      {"scans_before_link", r.scans_before_link},
+      {"handshakes_sent", r.handshakes_sent},
+      {"scans_fused", r.scans_fused},
+      {"scans_abandoned", r.scans_abandoned},
+      {"last_abandoned", r.last_abandoned},
+      {"latency", to_json(r.latency)},
+      {"clock_offset", r.clock_offset ? to_json(*r.clock_offset) : nlohmann::json()},
+      {"pings_lost", r.pings_lost},
+      {"scans", scans}};
+  add_to_json(json, r);
+  return json;
 }
 
 CoprocessorDaemon::CoprocessorDaemon(boost::asio::io_context& io, link::Transport& transport,
@@ -237,21 +232,15 @@ void CoprocessorDaemon::finish(bool timed_out) {
 
 CoprocessorDaemonReport CoprocessorDaemon::report() const {
   CoprocessorDaemonReport r;
+  static_cast<DaemonLinkReport&>(r) =
+      link_report(link_, replay_, node_.rejected_messages(), timed_out_);
   r.scans_replayed = scans_replayed_;
   r.scans_before_link = node_.scans_before_link();
   r.handshakes_sent = handshakes_sent_;
   r.scans_fused = scans_fused_;
   r.scans_abandoned = node_.scans_abandoned();
   r.last_abandoned = node_.last_abandoned();
-  r.transport = link_.transport().stats();
-  r.transport_name = link_.transport().describe();
-  r.rejected_messages = node_.rejected_messages();
-  r.send_errors = link_.send_errors();
-  r.sends_lost = link_.sends_lost();
-  r.timed_out = timed_out_;
   r.pings_lost = pings_lost_;
-  r.max_replay_late_ms = 1e3 * replay_.max_late_s();
-  if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());
   r.clock_offset = clock_.estimate();
   std::vector<double> latencies;
   for (const auto& [id, s] : scans_) {

@@ -57,7 +57,7 @@ struct CoprocessorDaemonScan {
   coprocessor::CoprocessorScanReport node;
 };
 
-struct CoprocessorDaemonReport {
+struct CoprocessorDaemonReport : DaemonLinkReport {
   std::size_t scans_replayed = 0;
   int64_t scans_before_link = 0;
   uint64_t handshakes_sent = 0;  ///< the first and its retries until the host acknowledged
@@ -67,16 +67,6 @@ struct CoprocessorDaemonReport {
   int64_t scans_abandoned = 0;
   std::string last_abandoned;
   LatencySummary latency;
-  link::TransportStats transport;
-  std::string transport_name;
-  int64_t rejected_messages = 0;
-  uint64_t send_errors = 0;
-  uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
-  bool timed_out = false;
-  double max_replay_late_ms = 0.0;
-  /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
-  /// compares two processes on one machine only; 0: it never started).
-  int64_t replay_start_steady_ns = 0;
   /// Host replay clock minus ours, from the pings (unset: no ping was answered).
   std::optional<ClockOffsetEstimate> clock_offset;
   uint64_t pings_lost = 0;  ///< pings without a pong within ping_timeout_s (a lossy link)

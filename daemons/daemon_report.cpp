@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 
+#include "daemons/daemon_link.hpp"
+#include "daemons/sensor_replay.hpp"
+
 namespace qlio::daemons {
 namespace {
 
@@ -40,6 +43,31 @@ nlohmann::json to_json(const link::TransportStats& s) {
           {"wire_bytes_received", s.wire_bytes_received},
           {"frames_dropped", s.frames_dropped},
           {"messages_failed", s.messages_failed}};
+}
+
+DaemonLinkReport link_report(const DaemonLink& link, const SensorReplay& replay,
+                             int64_t rejected_messages, bool timed_out) {
+  DaemonLinkReport r;
+  r.transport = link.transport().stats();
+  r.transport_name = link.transport().describe();
+  r.rejected_messages = rejected_messages;
+  r.send_errors = link.send_errors();
+  r.sends_lost = link.sends_lost();
+  r.timed_out = timed_out;
+  r.max_replay_late_ms = 1e3 * replay.max_late_s();
+  if (replay.started()) r.replay_start_steady_ns = steady_ns(replay.start_time());
+  return r;
+}
+
+void add_to_json(nlohmann::json& json, const DaemonLinkReport& r) {
+  json["transport"] = r.transport_name;
+  json["transport_stats"] = to_json(r.transport);
+  json["rejected_messages"] = r.rejected_messages;
+  json["send_errors"] = r.send_errors;
+  json["sends_lost"] = r.sends_lost;
+  json["timed_out"] = r.timed_out;
+  json["max_replay_late_ms"] = r.max_replay_late_ms;
+  json["replay_start_steady_ns"] = r.replay_start_steady_ns;
 }
 
 nlohmann::json to_json(const LatencySummary& l) {

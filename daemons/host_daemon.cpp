@@ -12,23 +12,17 @@
 namespace qlio::daemons {
 
 nlohmann::json to_json(const HostDaemonReport& r) {
-  return {{"node", "host"},
-          {"transport", r.transport_name},
-          {"imu_replayed", r.imu_replayed},
-          {"scans_fused", r.scans_fused},
-          {"scans_applied", r.scans_applied},
-          {"scans_timed_out", r.scans_timed_out},
-          {"last_timeout", r.last_timeout},
-          {"transport_stats", to_json(r.transport)},
-          {"rejected_messages", r.rejected_messages},
-          {"send_errors", r.send_errors},
-          {"sends_lost", r.sends_lost},
-          {"timed_out", r.timed_out},
-          {"max_replay_late_ms", r.max_replay_late_ms},
-          {"replay_start_steady_ns", r.replay_start_steady_ns},
-          {"pings_answered", r.pings_answered},
-          {"update_ms_p50", r.update_ms_p50},
-          {"update_ms_max", r.update_ms_max}};
+  nlohmann::json json = {{"node", "host"},
+                         {"imu_replayed", r.imu_replayed},
+                         {"scans_fused", r.scans_fused},
+                         {"scans_applied", r.scans_applied},
+                         {"scans_timed_out", r.scans_timed_out},
+                         {"last_timeout", r.last_timeout},
+                         {"pings_answered", r.pings_answered},
+                         {"update_ms_p50", r.update_ms_p50},
+                         {"update_ms_max", r.update_ms_max}};
+  add_to_json(json, r);
+  return json;
 }
 
 HostDaemon::HostDaemon(boost::asio::io_context& io, link::Transport& transport,
@@ -90,17 +84,11 @@ void HostDaemon::finish(bool timed_out) {
 
 HostDaemonReport HostDaemon::report() const {
   HostDaemonReport r;
+  static_cast<DaemonLinkReport&>(r) =
+      link_report(link_, replay_, node_.rejected_messages(), timed_out_);
   r.imu_replayed = replay_.events_replayed();
-  r.transport = link_.transport().stats();
-  r.transport_name = link_.transport().describe();
-  r.rejected_messages = node_.rejected_messages();
   r.scans_timed_out = node_.scans_timed_out();
   r.last_timeout = node_.last_timeout();
-  r.send_errors = link_.send_errors();
-  r.sends_lost = link_.sends_lost();
-  r.timed_out = timed_out_;
-  r.max_replay_late_ms = 1e3 * replay_.max_late_s();
-  if (replay_.started()) r.replay_start_steady_ns = steady_ns(replay_.start_time());
   r.pings_answered = pings_answered_;
   std::vector<double> update_ms;
   for (const auto& s : reports_) {

@@ -31,7 +31,7 @@ struct HostDaemonConfig {
   double drain_timeout_s = 2.0;
 };
 
-struct HostDaemonReport {
+struct HostDaemonReport : DaemonLinkReport {
   std::size_t imu_replayed = 0;
   std::size_t scans_fused = 0;    ///< posteriors produced
   std::size_t scans_applied = 0;  ///< of those, with measurements
@@ -39,16 +39,6 @@ struct HostDaemonReport {
   /// last one was.
   int64_t scans_timed_out = 0;
   std::string last_timeout;
-  link::TransportStats transport;
-  std::string transport_name;
-  int64_t rejected_messages = 0;
-  uint64_t send_errors = 0;
-  uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
-  bool timed_out = false;   ///< ended by the drain timeout, not by the peer closing the link
-  double max_replay_late_ms = 0.0;
-  /// When the replay clock started, on this machine's steady clock (daemon_report.hpp steady_ns;
-  /// compares two processes on one machine only; 0: it never started).
-  int64_t replay_start_steady_ns = 0;
   uint64_t pings_answered = 0;  ///< clock-offset pings of the co-processor answered
   double update_ms_p50 = 0.0, update_ms_max = 0.0;
   common::Trajectory trajectory;  ///< posterior body poses at each scan's t_k, in order
