@@ -14,25 +14,17 @@
 #include "link/errors.hpp"
 #include "link/memory_can_bus.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "tests/link/transport_test_util.hpp"
 
 namespace qlio::link {
 namespace {
 
 using namespace std::chrono_literals;
+using test::receive_n;
+using test::run_until;
 
 constexpr uint32_t kIdA = 0x7E0;
 constexpr uint32_t kIdB = 0x7E8;
-
-/// Runs io until done() or the timeout; true if done.
-bool run_until(boost::asio::io_context& io, const std::function<bool()>& done,
-               std::chrono::milliseconds timeout = 10s) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (!done() && std::chrono::steady_clock::now() < deadline) {
-    if (io.stopped()) io.restart();
-    io.run_one_for(10ms);
-  }
-  return done();
-}
 
 Bytes pattern(std::size_t n, uint8_t seed) {
   Bytes out(n);
@@ -64,20 +56,6 @@ CanFrame raw_frame(uint32_t id, const std::vector<uint8_t>& bytes) {
   frame.len = static_cast<uint8_t>(bytes.size());
   std::copy(bytes.begin(), bytes.end(), frame.data.begin());
   return frame;
-}
-
-/// Receives `count` messages on `end` one after the other.
-void receive_n(Transport& end, std::size_t count, std::vector<Bytes>& out,
-               std::vector<std::error_code>& errors) {
-  if (out.size() + errors.size() >= count) return;
-  end.async_receive([&end, count, &out, &errors](std::error_code ec, Bytes message) {
-    if (ec) {
-      errors.push_back(ec);
-      return;
-    }
-    out.push_back(std::move(message));
-    receive_n(end, count, out, errors);
-  });
 }
 
 // What the independent model says one side puts on the bus: its messages' data frames and the
