@@ -69,6 +69,7 @@ LinkedRunConfig linked_run_config(const LioProfile& profile, RunMode mode) {
   c.motion_samples = profile.motion_samples;
   c.prior_spread = profile.prior_spread;
   c.host_point_var_m2 = profile.host_point_var_m2;
+  c.host_acc_cov = profile.host_acc_cov;
   c.update.method = profile.update_method;
   c.coprocessor_plane_threshold_m = profile.coprocessor_plane_threshold_m;
   return c;
@@ -103,6 +104,7 @@ coprocessor::CoprocessorConfig coprocessor_node_config(const LinkedRunConfig& c)
 host::HostNodeConfig host_node_config(const LinkedRunConfig& c) {
   host::HostNodeConfig host;
   host.estimator = c.lio.estimator;
+  if (c.host_acc_cov > 0.0) host.estimator.noise.acc_cov = c.host_acc_cov;
   host.update = c.update;
   host.update.sigma2_m2 =
       c.host_point_var_m2 > 0.0 ? c.host_point_var_m2 : c.lio.laser_point_var_m2;

@@ -43,6 +43,7 @@ struct LinkedRunConfig {
   int motion_samples = 0;          ///< host's IMU motion samples per POSE_RESPONSE (split modes)
   bool prior_spread = false;       ///< host sends its prior pose covariance (split modes)
   double host_point_var_m2 = 0.0;  ///< split host's point variance [m^2]; 0: lio's
+  double host_acc_cov = 0.0;       ///< split host's accelerometer noise [(m/s^2)^2]; 0: lio's
   /// Split co-processor's plane threshold [m]; 0: lio.association.plane_threshold_m.
   double coprocessor_plane_threshold_m = 0.0;
   host::QuantizedUpdateConfig update;

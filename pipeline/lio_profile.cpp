@@ -167,20 +167,37 @@ void read_qlio_key(const YamlSection& s, const std::string& key, const YAML::Nod
     profile.update_method = s.parse_enum(key, n, host::kQuantizedUpdateMethodNames);
   }
   if (key == "host_point_var_m2") profile.host_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);
+  if (key == "host_acc_cov") profile.host_acc_cov = s.number_in(key, n, 1e-12, 1e3);
   if (key == "plane_threshold_m") {
     profile.coprocessor_plane_threshold_m = s.number_in(key, n, 1e-4, 10.0);
   }
 }
 
 void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& profile) {
-  read_section(
-      root, source, "qlio",
-      {"l_p", "l_n", "l_z", "r_max_m", "r_thr_m", "r_gate_m", "rq_mode", "dither", "ds0_m", "alpha",
-       "seed", "refine_iterations", "residual_anchor", "estimator", "host_point_var_m2",
-       "max_message_bytes", "motion_samples", "prior_spread", "plane_threshold_m"},
-      [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
-        read_qlio_key(s, key, n, profile);
-      });
+  const std::set<std::string> keys = {"l_p",
+                                      "l_n",
+                                      "l_z",
+                                      "r_max_m",
+                                      "r_thr_m",
+                                      "r_gate_m",
+                                      "rq_mode",
+                                      "dither",
+                                      "ds0_m",
+                                      "alpha",
+                                      "seed",
+                                      "refine_iterations",
+                                      "residual_anchor",
+                                      "estimator",
+                                      "host_point_var_m2",
+                                      "host_acc_cov",
+                                      "max_message_bytes",
+                                      "motion_samples",
+                                      "prior_spread",
+                                      "plane_threshold_m"};
+  read_section(root, source, "qlio", keys,
+               [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
+                 read_qlio_key(s, key, n, profile);
+               });
 }
 
 }  // namespace

@@ -26,6 +26,10 @@ struct LioProfile {
   /// laser_point_cov_m2. The split sends ~30x fewer measurements than the central filter uses,
   /// so the central value's inflation for correlated neighbours does not fit it.
   double host_point_var_m2 = 0.0;
+  /// The split host's accelerometer noise [(m/s^2)^2], as imu.acc_cov; 0: imu.acc_cov (the
+  /// central filter's). The split's 2-bit residuals say less per scan than central's float
+  /// ones, so its host leans more on the IMU (docs/qlio.md, "The host's IMU noise").
+  double host_acc_cov = 0.0;
   /// How the split host fuses the quantized residuals (`qlio: estimator`).
   host::QuantizedUpdateMethod update_method = host::QuantizedUpdateMethod::kQmap;
   /// The co-processor's plane threshold [m] in the split modes (every one of the k neighbours

@@ -227,6 +227,25 @@ TEST(LinkedRun, TheProfilesEstimatorReachesTheHost) {
                    3e-4);
 }
 
+// `qlio: host_acc_cov` sets the split host's accelerometer noise alone: unset, it is the central
+// filter's imu.acc_cov; set, the host propagates with it and the central filter keeps its own.
+TEST(LinkedRun, TheProfilesHostAccelerometerNoiseReachesTheSplitHostOnly) {
+  LioProfile profile = load_lio_profile("mcd-livox");
+  const double central_acc_cov = profile.central.estimator.noise.acc_cov;
+  profile.host_acc_cov = 0.0;
+  EXPECT_DOUBLE_EQ(
+      host_node_config(linked_run_config(profile, RunMode::kQlio)).estimator.noise.acc_cov,
+      central_acc_cov);
+  profile.host_acc_cov = 0.25 * central_acc_cov;
+  const LinkedRunConfig split = linked_run_config(profile, RunMode::kQlio);
+  const host::HostNodeConfig host = host_node_config(split);
+  EXPECT_DOUBLE_EQ(host.estimator.noise.acc_cov, 0.25 * central_acc_cov);
+  EXPECT_DOUBLE_EQ(host.estimator.noise.gyr_cov, profile.central.estimator.noise.gyr_cov);
+  EXPECT_DOUBLE_EQ(linked_run_config(profile, RunMode::kCentral).lio.estimator.noise.acc_cov,
+                   central_acc_cov)
+      << "the central filter keeps imu.acc_cov";
+}
+
 // The host applies each scan's update at t_k and re-propagates, so a slow link delays the
 // posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
 // CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,

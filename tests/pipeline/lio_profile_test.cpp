@@ -46,6 +46,7 @@ TEST(LioProfile, AbsentSectionsKeepDefaults) {
   const CentralConfig defaults;
   EXPECT_EQ(p.refine.iterations, 0) << "the paper's single association unless asked";
   EXPECT_EQ(p.host_point_var_m2, 0.0);
+  EXPECT_EQ(p.host_acc_cov, 0.0) << "unset: the central imu.acc_cov";
   EXPECT_FALSE(p.quantizer.dither) << "the paper codes without dither";
   EXPECT_EQ(p.coprocessor_plane_threshold_m, 0.0) << "unset: the central mapping's";
   EXPECT_FALSE(p.prior_spread) << "the paper sends no covariance unless asked";
@@ -69,6 +70,7 @@ qlio:
   residual_anchor: refined
   estimator: qmap-seq
   host_point_var_m2: 0.0005
+  host_acc_cov: 0.02
   r_thr_m: 0.03
   r_gate_m: 0.12
   dither: true
@@ -79,6 +81,7 @@ qlio:
   EXPECT_EQ(p.refine.iterations, 2);
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kRefined);
   EXPECT_DOUBLE_EQ(p.host_point_var_m2, 5e-4);
+  EXPECT_DOUBLE_EQ(p.host_acc_cov, 0.02);
   EXPECT_EQ(p.update_method, host::QuantizedUpdateMethod::kQmapSequential);
   EXPECT_DOUBLE_EQ(p.quantizer.r_thr_m, 0.03);
   EXPECT_DOUBLE_EQ(p.quantizer.r_gate_m, 0.12);
@@ -118,6 +121,7 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  estimator: gaussian\n",
                "qlio.estimator: unknown value 'gaussian' (valid: qmap, qmap-seq, midpoint)");
   expect_error("qlio:\n  host_point_var_m2: 0\n", "qlio.host_point_var_m2: must be in");
+  expect_error("qlio:\n  host_acc_cov: -0.01\n", "qlio.host_acc_cov: must be in");
   expect_error("qlio:\n  dither: yes please\n", "qlio.dither: cannot read");
   expect_error("qlio:\n  dither: true\n  rq_mode: residual\n",
                "qlio: QuantizerParams.dither needs mode kNormal");
