@@ -12,7 +12,9 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <ranges>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "cli/commands.hpp"
@@ -223,6 +225,27 @@ void run_central(const RunOptions& o) {
   }
 }
 
+/// `--hil` starts the daemons with --profile alone, so a flag that overrides the profile (or
+/// shapes a sim: source) would be dropped without a word. It is refused instead, naming the way.
+void refuse_what_hil_ignores(const CLI::App& cmd) {
+  // The flags that shape the run in-process; --hil passes none of them on.
+  constexpr std::string_view kIgnored =
+      "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps --refine "
+      "--plane-threshold --residual-anchor --motion-samples --prior-spread --dither --max-bytes "
+      "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise";
+  std::vector<std::string> given;
+  for (const auto word : std::views::split(kIgnored, ' ')) {
+    const std::string name(word.begin(), word.end());
+    if (cmd.count(name) > 0) given.push_back(name);
+  }
+  if (given.empty()) return;
+  throw common::InputError(fmt::format(
+      "--hil: {} not taken: the daemons read every setting from --profile. Set it in a copy of "
+      "the profile's YAML and pass --profile PATH (a sim: source takes the sequence's own "
+      "seeds; --duration bounds the replay)",
+      fmt::join(given, ", ")));
+}
+
 void run(const RunOptions& o) {
   if (!o.report_dir.empty()) make_output_dir(o.report_dir);  // fails before a long run, not after
   if (o.hil) {
@@ -363,7 +386,10 @@ void add_run_command(CLI::App& app) {
                   "figures");
   cmd->add_flag("--json", opts->json, "Print the summary as JSON");
   cmd->add_flag("--quiet", opts->quiet, "No progress lines on stderr");
-  cmd->callback([opts] { run(*opts); });
+  cmd->callback([opts, cmd] {
+    if (opts->hil) refuse_what_hil_ignores(*cmd);
+    run(*opts);
+  });
 }
 
 }  // namespace qlio::cli

@@ -187,6 +187,19 @@ TEST(RunHilErrors, AnUnsupportedLinkIsNamed) {
   EXPECT_NE(run.err.find("HIL runs over"), std::string::npos) << run.err;
 }
 
+// The daemons take their settings from --profile alone: a flag that would be dropped on the way
+// is refused, named, before any process starts.
+TEST(RunHilErrors, AFlagTheDaemonsDoNotTakeIsRefusedByName) {
+  TempDir dir;
+  const CliRun run = run_qlio({"run", "--hil", "--link", "can:1M", "--max-bytes", "1500",
+                               "--no-resample", "--noise-seed", "3", "--out", dir.path().string()});
+  EXPECT_NE(run.code, 0);
+  EXPECT_NE(run.err.find("--no-resample, --max-bytes, --noise-seed not taken"), std::string::npos)
+      << run.err;
+  EXPECT_NE(run.err.find("--profile PATH"), std::string::npos) << run.err;
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "link_report.json"));
+}
+
 TEST(RunHilErrors, WhatTheLinkCannotHaveIsRefusedBeforeAnyProcessStarts) {
   TempDir dir;
   const struct {
