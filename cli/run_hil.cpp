@@ -16,6 +16,8 @@
 #include "cli/process.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
+#include "common/sensor_data.hpp"
+#include "dataset/profile.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -110,7 +112,7 @@ HilData hil_data(const RunOptions& o, const fs::path& dir) {
   const std::string sequence = o.source.substr(4);
   const fs::path data = dir / "data";
   const fs::path bag = data / (sequence + ".bag");
-  const std::string sensor = o.profile == "mcd-livox" ? "livox" : "ouster";
+  const std::string sensor{common::to_string(dataset::load_dataset_profile(o.profile).lidar)};
   if (!fs::exists(data / "groundtruth.tum")) {
     std::cerr << fmt::format("qlio run --hil: simulating {} {} s into {}\n", sequence, o.duration_s,
                              data.string());

@@ -180,6 +180,24 @@ TEST_P(RunHil, ALossyLinkCostsScansNotTheRun) {
             << report["virtual_time"]["messages_lost"] << " messages lost\n";
 }
 
+// A sim: source is simulated for the sensor the profile names, a profile given by path too.
+TEST(RunHilSources, ASimSourceIsSimulatedForTheProfilesSensor) {
+  TempDir dir;
+  const auto profile = dir.path() / "livox-copy.yaml";
+  std::ofstream(profile) << edited_profile("mcd-livox", {});
+  const auto out = dir.path() / "hil";
+  const CliRun run =
+      run_qlio({"run", "--hil", "--link", "spi:10M", "--source", "sim:day02", "--profile",
+                profile.string(), "--duration", "2", "--out", out.string()});
+  ASSERT_EQ(run.code, 0) << run.err << run.out << hil_logs(out);
+  const nlohmann::json report = read_json(out / "report.json");
+  EXPECT_GE(report["scans_fused"].get<int>(), 15) << report.dump(2);
+  std::ifstream sim_log(out / "sim.log");
+  const std::string log((std::istreambuf_iterator<char>(sim_log)),
+                        std::istreambuf_iterator<char>());
+  EXPECT_NE(log.find("mid-70"), std::string::npos) << log;
+}
+
 TEST(RunHilErrors, AnUnsupportedLinkIsNamed) {
   TempDir dir;
   const CliRun run = run_qlio({"run", "--hil", "--link", "ideal", "--out", dir.path().string()});
