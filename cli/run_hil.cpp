@@ -245,6 +245,14 @@ void run_hil(const RunOptions& options) {
   if (o.link.empty()) o.link = "canfd:1M/5M";
   const fs::path dir = make_output_dir(o.out_dir);
   const HilLink link = hil_link(o, fs::absolute(dir));
+  {
+    const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
+    pipeline::LinkedRunConfig config =
+        pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
+    config.link = sim_link::parse_link_spec(o.link);
+    const std::string warning = scan_cycle_warning(config, o.link, profile.dataset.scan_period_s);
+    if (!warning.empty()) std::cerr << warning << "\n";
+  }
   const HilData data = hil_data(o, fs::absolute(dir));
   const auto start = std::chrono::steady_clock::now();
   run_processes(o, link, data, fs::absolute(dir));

@@ -294,6 +294,9 @@ void run_linked(const RunOptions& o) {
     throw common::InputError("--gt applies to bag sources; a sim: source has its own ground truth");
   }
   const pipeline::LinkedRunConfig config = linked_config(o, profile);
+  const std::string warning = scan_cycle_warning(config, o.link.empty() ? "spi:10M" : o.link,
+                                                 profile.dataset.scan_period_s);
+  if (!warning.empty()) std::cerr << warning << "\n";
   Input input = open_input(o, profile);
   const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
   const std::filesystem::path out = make_output_dir(o.out_dir);

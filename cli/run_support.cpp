@@ -14,7 +14,9 @@
 #include "dataset/limited_source.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "protocol/codec.hpp"
 #include "sim_link/can_bus_model.hpp"
+#include "sim_link/frame_timing.hpp"
 
 namespace qlio::cli {
 
@@ -149,6 +151,50 @@ void apply_impairments(sim_link::LinkConfig& link, const RunOptions& o) {
   } catch (const std::invalid_argument& e) {
     throw common::InputError(fmt::format("--impair/--background: {}", e.what()));
   }
+}
+
+namespace {
+
+/// Link time of one scan's cycle, whose messages follow one another: POSE_REQUEST, POSE_RESPONSE
+/// (with the configured motion samples and prior spread), MEASUREMENTS at the cap, STATE_UPDATE.
+/// Sizes from the encoder, times from the link's bit-time model.
+double cycle_link_s(const pipeline::LinkedRunConfig& c) {
+  const auto delivery_s = [&](std::size_t bytes) {
+    return sim_link::message_timing(c.link, bytes).delivery_s;
+  };
+  const auto encoded_bytes = [&](protocol::Body body) {
+    return protocol::encode(protocol::make_message(std::move(body), 0, 1), c.quantizer).size();
+  };
+  protocol::PoseResponse response;  // a sweep of 100 ms, the samples inside it
+  response.t_prev = common::Stamp::from_ns(0);
+  response.t_k = common::Stamp::from_ns(100'000'000);
+  for (int i = c.motion_samples; i > 0; --i) {
+    response.motion.push_back({.before_us = static_cast<uint32_t>(1000 * i)});
+  }
+  if (c.prior_spread) response.prior_pose_sqrt_cov = protocol::Matrix6f::Identity();
+  return delivery_s(encoded_bytes(protocol::PoseRequest{})) + delivery_s(encoded_bytes(response)) +
+         delivery_s(static_cast<std::size_t>(c.budget.max_message_bytes)) +
+         delivery_s(encoded_bytes(protocol::StateUpdate{}));
+}
+
+}  // namespace
+
+std::string scan_cycle_warning(const pipeline::LinkedRunConfig& c, std::string_view link_spec,
+                               double scan_period_s) {
+  if (c.mode != pipeline::RunMode::kQlio || c.budget.max_message_bytes <= 0 ||
+      c.link.kind == sim_link::LinkKind::kIdeal) {
+    return {};
+  }
+  const double link_s = cycle_link_s(c);
+  if (link_s <= kCycleLinkShareWarned * scan_period_s) return {};
+  return fmt::format(
+      "warning: one scan's messages, MEASUREMENTS at the cap of {} B, take {:.0f} ms on {}, "
+      "{:.0f}% "
+      "of the {:.0f} ms scan period: with both ends' compute the cycle may not fit, and scans "
+      "then queue and time out. A copy of the profile with a smaller qlio.max_message_bytes "
+      "fits (docs/daemons.md)",
+      c.budget.max_message_bytes, 1e3 * link_s, link_spec, 100.0 * link_s / scan_period_s,
+      1e3 * scan_period_s);
 }
 
 nlohmann::json read_json_file(const std::filesystem::path& path) {

@@ -17,6 +17,7 @@
 #include "common/sensor_source.hpp"
 #include "dataset/sim_source.hpp"
 #include "host/state.hpp"
+#include "pipeline/linked_run.hpp"
 #include "pipeline/lio_profile.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -120,6 +121,16 @@ nlohmann::json read_json_file(const std::filesystem::path& path);
 /// Sets --impair and --background on `link` and validates it (sim_link::validate, and on CAN the
 /// bus model's config): what one link cannot have is refused by name. Throws common::InputError.
 void apply_impairments(sim_link::LinkConfig& link, const RunOptions& o);
+/// The share of a scan period that one scan's messages may take on the link before a split run
+/// is warned (scan_cycle_warning). Measured (docs/daemons.md): 67% fits on can:1M (Mid-70,
+/// 3000 B), 76% does not on can:500k (OS1-128, 1500 B), whose compute is heavier.
+inline constexpr double kCycleLinkShareWarned = 0.7;
+/// A warning when one scan's messages (POSE_REQUEST, POSE_RESPONSE, MEASUREMENTS at the byte cap,
+/// STATE_UPDATE) take more than kCycleLinkShareWarned of a scan period on the link: the host
+/// answers one scan at a time, so they and both ends' compute must fit a scan period, or scans
+/// queue and time out. Empty for other modes, no cap, an ideal link or a cycle that fits.
+std::string scan_cycle_warning(const pipeline::LinkedRunConfig& c, std::string_view link_spec,
+                               double scan_period_s);
 /// The wall clock the cores' stage timers read [s].
 double wall_seconds();
 /// The output directory, created.

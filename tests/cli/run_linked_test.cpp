@@ -169,6 +169,32 @@ TEST(RunLinked, TheProfilesQuantizerIsUsedUnlessAFlagOverridesIt) {
   EXPECT_LT(bits, 3.0 + 3 * 14) << "the narrower widths crossed the link";
 }
 
+// One scan's messages that take more of a scan period on the link than the cycle leaves is warned
+// of, with their time. At the 1500 B cap on classic CAN, MEASUREMENTS over ISO-TP alone are 215
+// frames (a 6 B first frame, 7 B per consecutive frame) of at least 111 bits and 3 of
+// intermission; the request, the response (4 motion samples, the prior spread) and the state
+// update add under 60 frames, each at most 163 bits with worst-case stuffing.
+TEST(RunLinked, AScanCycleThatCrowdsTheScanPeriodIsWarnedOf) {
+  TempDir dir;
+  const auto run = [&](const std::string& link) {
+    return run_qlio({"run", "--mode", "qlio", "--link", link, "--max-bytes", "1500", "--source",
+                     "sim:day02", "--profile", "mcd-livox", "--duration", "0.5", "--quiet", "--out",
+                     (dir.path() / link).string()});
+  };
+  const CliRun slow = run("can:500k");
+  const std::string says = "warning: one scan's messages, MEASUREMENTS at the cap of 1500 B, take ";
+  const auto at = slow.err.find(says);
+  ASSERT_NE(at, std::string::npos) << slow.err;
+  const double ms = std::stod(slow.err.substr(at + says.size()));
+  EXPECT_GE(ms, 215 * 114 / 500e3 * 1e3) << slow.err;
+  EXPECT_LE(ms, (215 + 60) * 163 / 500e3 * 1e3) << slow.err;
+  EXPECT_NE(slow.err.find("ms on can:500k"), std::string::npos) << slow.err;
+  for (const std::string fast : {"can:1M", "spi:10M"}) {
+    const CliRun r = run(fast);
+    EXPECT_EQ(r.err.find("warning"), std::string::npos) << fast << ": " << r.err;
+  }
+}
+
 TEST(RunLinked, BadLinkAndModeAreUsageErrors) {
   TempDir dir;
   const auto out = dir.path() / "x";
