@@ -189,10 +189,9 @@ std::string scan_cycle_warning(const pipeline::LinkedRunConfig& c, std::string_v
   if (link_s <= kCycleLinkShareWarned * scan_period_s) return {};
   return fmt::format(
       "warning: one scan's messages, MEASUREMENTS at the cap of {} B, take {:.0f} ms on {}, "
-      "{:.0f}% "
-      "of the {:.0f} ms scan period: with both ends' compute the cycle may not fit, and scans "
-      "then queue and time out. A copy of the profile with a smaller qlio.max_message_bytes "
-      "fits (docs/daemons.md)",
+      "{:.0f}% of the {:.0f} ms scan period: with both ends' compute the cycle may not fit, and "
+      "scans then queue and time out. A copy of the profile with a smaller "
+      "qlio.max_message_bytes fits (docs/daemons.md)",
       c.budget.max_message_bytes, 1e3 * link_s, link_spec, 100.0 * link_s / scan_period_s,
       1e3 * scan_period_s);
 }
