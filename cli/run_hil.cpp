@@ -17,7 +17,6 @@
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
 #include "common/sensor_data.hpp"
-#include "dataset/profile.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -35,6 +34,7 @@ struct HilLink {
   fs::path capture;
   /// SPI: the co-processor (slave) starts first and listens here before qlio-link connects.
   fs::path slave_socket;
+  sim_link::LinkConfig config;  ///< the link's model, impairments included
 };
 
 HilLink hil_link(const RunOptions& o, const fs::path& dir) {
@@ -49,6 +49,7 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   }
   apply_impairments(link, o);  // what the link cannot have is refused before any process starts
   HilLink h;
+  h.config = link;
   h.emulator_args = {"--link",       spec,
                      "--ready-file", (dir / "link.ready").string(),
                      "--report",     (dir / "link_report.json").string()};
@@ -104,7 +105,7 @@ struct HilData {
   std::string ground_truth;
 };
 
-HilData hil_data(const RunOptions& o, const fs::path& dir) {
+HilData hil_data(const RunOptions& o, common::LidarKind lidar, const fs::path& dir) {
   if (o.source.starts_with("bag:")) return {o.source.substr(4), o.gt_path};
   if (!o.source.starts_with("sim:")) {
     throw common::InputError(fmt::format("--source '{}': expected sim:SEQ or bag:PATH", o.source));
@@ -112,7 +113,7 @@ HilData hil_data(const RunOptions& o, const fs::path& dir) {
   const std::string sequence = o.source.substr(4);
   const fs::path data = dir / "data";
   const fs::path bag = data / (sequence + ".bag");
-  const std::string sensor{common::to_string(dataset::load_dataset_profile(o.profile).lidar)};
+  const std::string sensor{common::to_string(lidar)};
   if (!fs::exists(data / "groundtruth.tum")) {
     std::cerr << fmt::format("qlio run --hil: simulating {} {} s into {}\n", sequence, o.duration_s,
                              data.string());
@@ -245,15 +246,13 @@ void run_hil(const RunOptions& options) {
   if (o.link.empty()) o.link = "canfd:1M/5M";
   const fs::path dir = make_output_dir(o.out_dir);
   const HilLink link = hil_link(o, fs::absolute(dir));
-  {
-    const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
-    pipeline::LinkedRunConfig config =
-        pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
-    config.link = sim_link::parse_link_spec(o.link);
-    const std::string warning = scan_cycle_warning(config, o.link, profile.dataset.scan_period_s);
-    if (!warning.empty()) std::cerr << warning << "\n";
-  }
-  const HilData data = hil_data(o, fs::absolute(dir));
+  const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
+  pipeline::LinkedRunConfig config =
+      pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
+  config.link = link.config;
+  const std::string warning = scan_cycle_warning(config, o.link, profile.dataset.scan_period_s);
+  if (!warning.empty()) std::cerr << warning << "\n";
+  const HilData data = hil_data(o, profile.dataset.lidar, fs::absolute(dir));
   const auto start = std::chrono::steady_clock::now();
   run_processes(o, link, data, fs::absolute(dir));
   const double span_s =

@@ -28,8 +28,7 @@ nlohmann::json read_json(const std::filesystem::path& path) {
 std::string hil_logs(const std::filesystem::path& out) {
   std::string text;
   for (const char* name : {"link.log", "coprocessor.log", "host.log"}) {
-    std::ifstream in(out / name);
-    const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string log = read_file_text(out / name);
     text += fmt::format("--- {} (last 3000 characters)\n{}\n", name,
                         log.substr(log.size() > 3000 ? log.size() - 3000 : 0));
   }
@@ -192,9 +191,7 @@ TEST(RunHilSources, ASimSourceIsSimulatedForTheProfilesSensor) {
   ASSERT_EQ(run.code, 0) << run.err << run.out << hil_logs(out);
   const nlohmann::json report = read_json(out / "report.json");
   EXPECT_GE(report["scans_fused"].get<int>(), 15) << report.dump(2);
-  std::ifstream sim_log(out / "sim.log");
-  const std::string log((std::istreambuf_iterator<char>(sim_log)),
-                        std::istreambuf_iterator<char>());
+  const std::string log = read_file_text(out / "sim.log");
   EXPECT_NE(log.find("mid-70"), std::string::npos) << log;
 }
 
