@@ -25,6 +25,7 @@ std::optional<ImuInitResult> StaticImuInitializer::add(const common::ImuSample& 
   x.gravity_mps2 = -mean_acc_.normalized() * config_.gravity_norm_mps2;
   x.bias_gyro_radps = mean_gyro_;
   StateVector p0 = StateVector::Constant(config_.p0_other);
+  p0.segment<3>(kVel).setConstant(config_.p0_velocity);
   p0.segment<3>(kBg).setConstant(config_.p0_bias_gyro);
   p0.segment<3>(kBa).setConstant(config_.p0_bias_acc);
   p0.segment<3>(kGrav).setConstant(config_.p0_gravity);

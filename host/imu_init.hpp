@@ -18,6 +18,9 @@ struct ImuInitConfig {
   double p0_bias_gyro = 1e-4;
   double p0_bias_acc = 1e-3;
   double p0_gravity = 1e-5;
+  /// Velocity [(m/s)^2]. FAST-LIO2's 1 ignores that the average was taken at rest; a small value
+  /// keeps the first scans' position noise from becoming a velocity error.
+  double p0_velocity = 1.0;
   double p0_other = 1.0;
 };
 

@@ -38,7 +38,7 @@ void read_imu(const YAML::Node& root, std::string_view source, CentralConfig& c)
   auto& init = c.estimator.init;
   read_section(root, source, "imu",
                {"acc_cov", "gyr_cov", "b_acc_cov", "b_gyr_cov", "init_samples", "gravity_mps2",
-                "init_max_gyro_radps", "init_max_acc_deviation_mps2"},
+                "init_max_gyro_radps", "init_max_acc_deviation_mps2", "init_velocity_cov"},
                [&](const YamlSection& s, const std::string& key, const YAML::Node& n) {
                  if (key == "acc_cov") noise.acc_cov = s.number_in(key, n, 0.0, kInf);
                  if (key == "gyr_cov") noise.gyr_cov = s.number_in(key, n, 0.0, kInf);
@@ -49,6 +49,7 @@ void read_imu(const YAML::Node& root, std::string_view source, CentralConfig& c)
                  if (key == "init_max_gyro_radps") {
                    init.max_gyro_norm_radps = s.number_in(key, n, 0.0, 100.0);
                  }
+                 if (key == "init_velocity_cov") init.p0_velocity = s.number_in(key, n, 1e-12, 1e3);
                  if (key == "init_max_acc_deviation_mps2") {
                    init.max_acc_deviation_mps2 = s.number_in(key, n, 0.0, 100.0);
                  }

@@ -32,6 +32,25 @@ TEST(StaticImuInitializer, AveragesStaticSamplesIntoGravityAndGyroBias) {
   EXPECT_EQ(result->belief.P(kBa, kBa), config.p0_bias_acc);
   EXPECT_EQ(result->belief.P(kGrav, kGrav), config.p0_gravity);
   EXPECT_EQ(result->belief.P(kPos, kPos), 1.0);
+  EXPECT_EQ(result->belief.P(kVel, kVel), 1.0) << "FAST-LIO2's identity unless asked";
+}
+
+TEST(StaticImuInitializer, TheVelocityVarianceIsItsOwn) {
+  ImuInitConfig config;
+  config.min_samples = 3;
+  config.p0_velocity = 1e-4;
+  StaticImuInitializer init(config);
+  std::optional<ImuInitResult> result;
+  for (int i = 0; i < 3 && !result; ++i) {
+    result = init.add(sample(i, Eigen::Vector3d(0.0, 0.0, -9.81), Eigen::Vector3d::Zero()));
+  }
+  ASSERT_TRUE(result);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_EQ(result->belief.P(kVel + a, kVel + a), 1e-4) << a;
+    EXPECT_EQ(result->belief.P(kPos + a, kPos + a), 1.0) << a;
+    EXPECT_EQ(result->belief.P(kRot + a, kRot + a), 1.0) << a;
+  }
+  EXPECT_TRUE(result->belief.P.isDiagonal());
 }
 
 TEST(StaticImuInitializer, AccelerometerInGIsRescaled) {

@@ -246,6 +246,17 @@ TEST(LinkedRun, TheProfilesHostAccelerometerNoiseReachesTheSplitHostOnly) {
       << "the central filter keeps imu.acc_cov";
 }
 
+// `imu: init_velocity_cov` is the initial velocity variance of both filters, central and split.
+TEST(LinkedRun, TheProfilesInitialVelocityVarianceReachesBothFilters) {
+  LioProfile profile = load_lio_profile("mcd-livox");
+  profile.central.estimator.init.p0_velocity = 2.5e-4;
+  EXPECT_DOUBLE_EQ(
+      host_node_config(linked_run_config(profile, RunMode::kQlio)).estimator.init.p0_velocity,
+      2.5e-4);
+  EXPECT_DOUBLE_EQ(linked_run_config(profile, RunMode::kCentral).lio.estimator.init.p0_velocity,
+                   2.5e-4);
+}
+
 // The host applies each scan's update at t_k and re-propagates, so a slow link delays the
 // posteriors but does not change them: the same QLIO run over an ideal link and over 500 kbit/s
 // CAN gives the same pose for every scan. The CAN latency covers at least the POSE_REQUEST,

@@ -44,6 +44,7 @@ TEST(LioProfile, ShippedProfilesCarryThePaperValues) {
 TEST(LioProfile, AbsentSectionsKeepDefaults) {
   const LioProfile p = parse_lio_profile(kDataset, "inline", "x");
   const CentralConfig defaults;
+  EXPECT_EQ(p.central.estimator.init.p0_velocity, 1.0) << "FAST-LIO2's initial covariance";
   EXPECT_EQ(p.refine.iterations, 0) << "the paper's single association unless asked";
   EXPECT_EQ(p.host_point_var_m2, 0.0);
   EXPECT_EQ(p.host_acc_cov, 0.0) << "unset: the central imu.acc_cov";
@@ -59,6 +60,8 @@ TEST(LioProfile, AbsentSectionsKeepDefaults) {
 
 TEST(LioProfile, SettingsAreRead) {
   const std::string text = std::string(kDataset) + R"(
+imu:
+  init_velocity_cov: 1.0e-4
 mapping:
   ivox_neighborhood: nearby19
   threads: 2
@@ -78,6 +81,7 @@ qlio:
   plane_threshold_m: 0.05
 )";
   const LioProfile p = parse_lio_profile(text, "inline", "x");
+  EXPECT_DOUBLE_EQ(p.central.estimator.init.p0_velocity, 1e-4);
   EXPECT_EQ(p.refine.iterations, 2);
   EXPECT_EQ(p.refine.anchor, coprocessor::ResidualAnchor::kRefined);
   EXPECT_DOUBLE_EQ(p.host_point_var_m2, 5e-4);
@@ -108,6 +112,7 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("imu:\n  acc_cov: lots\n", "bad.yaml: imu.acc_cov: cannot read 'lots'");
   expect_error("imu:\n  acc_cov: -1\n", "imu.acc_cov: must be in");
   expect_error("imu:\n  acc_covv: 1\n", "imu.acc_covv: unknown key");
+  expect_error("imu:\n  init_velocity_cov: 0\n", "imu.init_velocity_cov: must be in");
   expect_error("mapping:\n  ivox_neighborhood: 7\n",
                "mapping.ivox_neighborhood: unknown value '7'");
   expect_error("mapping:\n  threads: 0\n", "mapping.threads: must be in [1, 256]");
