@@ -18,8 +18,8 @@ struct ImuInitConfig {
   double p0_bias_gyro = 1e-4;
   double p0_bias_acc = 1e-3;
   double p0_gravity = 1e-5;
-  /// Velocity [(m/s)^2]. FAST-LIO2's 1 ignores that the average was taken at rest; a small value
-  /// keeps the first scans' position noise from becoming a velocity error.
+  /// Velocity [(m/s)^2]: FAST-LIO2's 1. The average was taken at rest, so a smaller value is
+  /// consistent too; with 1 the second update reads the first scans' position noise as velocity.
   double p0_velocity = 1.0;
   double p0_other = 1.0;
 };
