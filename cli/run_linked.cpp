@@ -17,6 +17,9 @@
 namespace qlio::cli {
 namespace {
 
+/// --link, or the default link of a run over a link.
+std::string link_spec(const RunOptions& o) { return o.link.empty() ? "spi:10M" : o.link; }
+
 pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::LioProfile& profile) {
   pipeline::LinkedRunConfig c =
       pipeline::linked_run_config(profile, pipeline::parse_run_mode(o.mode));
@@ -50,7 +53,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
         fmt::format("--lp/--ln/--lz/--rthr/--gate with profile {}: {}", o.profile, e.what()));
   }
   try {
-    c.link = sim_link::parse_link_spec(o.link.empty() ? "spi:10M" : o.link);
+    c.link = sim_link::parse_link_spec(link_spec(o));
   } catch (const std::invalid_argument& e) {
     throw common::InputError(fmt::format("--link: {}", e.what()));
   }
@@ -294,8 +297,8 @@ void run_linked(const RunOptions& o) {
     throw common::InputError("--gt applies to bag sources; a sim: source has its own ground truth");
   }
   const pipeline::LinkedRunConfig config = linked_config(o, profile);
-  const std::string warning = scan_cycle_warning(config, o.link.empty() ? "spi:10M" : o.link,
-                                                 profile.dataset.scan_period_s);
+  const std::string warning =
+      scan_cycle_warning(config, link_spec(o), profile.dataset.scan_period_s);
   if (!warning.empty()) std::cerr << warning << "\n";
   Input input = open_input(o, profile);
   const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
