@@ -25,9 +25,11 @@ def load_pairs(path, variant):
     """{sequence: [(central, variant)]} over the rows where both are filled."""
     pairs = {}
     with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            if variant not in row:
-                sys.exit(f"target_oc: {path} has no column '{variant}'")
+        reader = csv.DictReader(f)
+        for column in ("sequence", "central", variant):
+            if column not in (reader.fieldnames or []):
+                sys.exit(f"target_oc: {path} has no column '{column}'")
+        for row in reader:
             if row["central"] and row[variant]:
                 pairs.setdefault(row["sequence"], []).append(
                     (float(row["central"]), float(row[variant])))
