@@ -5,7 +5,7 @@ The target reads: ratio of mean ATE (variant / central) <= 1.05 on every sequenc
 N noise realizations per sequence, that ratio has a spread of its own, so even a variant exactly
 as accurate as central fails the test some of the time. This resamples the paired (central,
 variant) ATEs of a results CSV (sequence, noise_seed, central, <variant>...) with replacement, N
-pairs per sequence, and prints the share of resamples in which every sequence reads <= the bound:
+pairs per sequence (the baseline is another column with --baseline), and prints the share of resamples in which every sequence reads <= the bound:
 - "as measured": the pairs as they are;
 - "true ratio t": the variant's ATEs scaled per sequence so that the pool's ratio of means is
   exactly t, its spread and its pairing with central kept.
@@ -13,7 +13,7 @@ A resample is a seeded draw, so the figures repeat. Standard library only.
 
 Usage: bench/target_oc.py [--csv bench/results/mid70-fresh-realizations-60s.csv]
                           [--variants profile,lz3] [--n 160,640] [--true 1.0,0.97,0.95]
-                          [--bound 1.05] [--resamples 4000] [--seed 1]
+                          [--baseline central] [--bound 1.05] [--resamples 4000] [--seed 1]
 """
 import argparse
 import csv
@@ -21,20 +21,20 @@ import random
 import sys
 
 
-def load_pairs(path, variant):
-    """{sequence: [(central, variant)]} over the rows where both are filled."""
+def load_pairs(path, baseline, variant):
+    """{sequence: [(baseline, variant)]} over the rows where both are filled."""
     pairs = {}
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        for column in ("sequence", "central", variant):
+        for column in ("sequence", baseline, variant):
             if column not in (reader.fieldnames or []):
                 sys.exit(f"target_oc: {path} has no column '{column}'")
         for row in reader:
-            if row["central"] and row[variant]:
+            if row[baseline] and row[variant]:
                 pairs.setdefault(row["sequence"], []).append(
-                    (float(row["central"]), float(row[variant])))
+                    (float(row[baseline]), float(row[variant])))
     if not pairs:
-        sys.exit(f"target_oc: {path} has no row with both 'central' and '{variant}'")
+        sys.exit(f"target_oc: {path} has no row with both '{baseline}' and '{variant}'")
     return pairs
 
 
@@ -64,6 +64,7 @@ def main():
     parser.add_argument("--variants", default="profile")
     parser.add_argument("--n", default="160,640", help="realizations per sequence")
     parser.add_argument("--true", default="1.0,0.97,0.95", help="true ratios to scale to")
+    parser.add_argument("--baseline", default="central", help="the column the ratio is to")
     parser.add_argument("--bound", type=float, default=1.05)
     parser.add_argument("--resamples", type=int, default=4000)
     parser.add_argument("--seed", type=int, default=1)
@@ -73,7 +74,7 @@ def main():
           "P(every sequence <= %.2f) | P per sequence |" % args.bound)
     print("|---|---|---|---:|---:|---:|---|")
     for variant in args.variants.split(","):
-        pairs = load_pairs(args.csv, variant)
+        pairs = load_pairs(args.csv, args.baseline, variant)
         measured = {s: ratio_of_means(p) for s, p in pairs.items()}
         sizes = " ".join(f"{s} {len(p)}" for s, p in pairs.items())
         ratios = " ".join(f"{s} {r:.3f}" for s, r in measured.items())
