@@ -5,7 +5,8 @@ The target reads: ratio of mean ATE (variant / central) <= 1.05 on every sequenc
 N noise realizations per sequence, that ratio has a spread of its own, so even a variant exactly
 as accurate as central fails the test some of the time. This resamples the paired (central,
 variant) ATEs of a results CSV (sequence, noise_seed, central, <variant>...) with replacement, N
-pairs per sequence (the baseline is another column with --baseline), and prints the share of resamples in which every sequence reads <= the bound:
+pairs per sequence, and prints the share of resamples in which every sequence reads <= the bound
+(--baseline names another column to take the place of central):
 - "as measured": the pairs as they are;
 - "true ratio t": the variant's ATEs scaled per sequence so that the pool's ratio of means is
   exactly t, its spread and its pairing with central kept.
