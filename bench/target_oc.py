@@ -59,17 +59,31 @@ def pass_rates(pairs, n, scale, bound, resamples, rng):
     return every / resamples, {s: k / resamples for s, k in each.items()}
 
 
+def number_list(kind):
+    """An argparse type: a comma-separated list of numbers of this kind."""
+    def parse(text):
+        try:
+            return [kind(k) for k in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"not a comma-separated list of {kind.__name__}: '{text}'")
+    return parse
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--csv", default="bench/results/mid70-fresh-realizations-60s.csv")
     parser.add_argument("--variants", default="profile")
-    parser.add_argument("--n", default="160,640", help="realizations per sequence")
-    parser.add_argument("--true", default="1.0,0.97,0.95", help="true ratios to scale to")
+    parser.add_argument("--n", type=number_list(int), default="160,640",
+                        help="realizations per sequence")
+    parser.add_argument("--true", type=number_list(float), default="1.0,0.97,0.95",
+                        help="true ratios to scale to")
     parser.add_argument("--baseline", default="central", help="the column the ratio is to")
     parser.add_argument("--bound", type=float, default=1.05)
     parser.add_argument("--resamples", type=int, default=4000)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
+    targets = [None] + args.true  # None: as measured
 
     print("| variant | pool per sequence | ratio of means, pool | scaled to | N | "
           "P(every sequence <= %.2f) | P per sequence |" % args.bound)
@@ -79,10 +93,9 @@ def main():
         measured = {s: ratio_of_means(p) for s, p in pairs.items()}
         sizes = " ".join(f"{s} {len(p)}" for s, p in pairs.items())
         ratios = " ".join(f"{s} {r:.3f}" for s, r in measured.items())
-        targets = [None] + [float(t) for t in args.true.split(",")]
         for target in targets:
             scale = {s: 1.0 if target is None else target / r for s, r in measured.items()}
-            for n in (int(k) for k in args.n.split(",")):
+            for n in args.n:
                 rng = random.Random(args.seed)
                 every, each = pass_rates(pairs, n, scale, args.bound, args.resamples, rng)
                 per = " ".join(f"{s} {p:.2f}" for s, p in each.items())
