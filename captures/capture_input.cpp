@@ -125,6 +125,19 @@ link::CanFrame parse_candump_frame(std::string_view text) {
   return frame;
 }
 
+/// Enough to tell the formats apart: a magic number, or a candump line's leading blanks and '('.
+constexpr std::size_t kFormatProbeBytes = 4096;
+
+std::vector<uint8_t> read_file_head(const std::string& path, std::size_t max_bytes) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw link::CaptureError(fmt::format("cannot open '{}'", path));
+  std::vector<uint8_t> bytes(max_bytes);
+  in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(max_bytes));
+  if (in.bad()) throw link::CaptureError(fmt::format("{}: read failed", path));
+  bytes.resize(static_cast<std::size_t>(in.gcount()));
+  return bytes;
+}
+
 std::vector<uint8_t> read_file_bytes(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw link::CaptureError(fmt::format("cannot open '{}'", path));
@@ -228,13 +241,17 @@ std::vector<link::CanCaptureRecord> parse_candump_lines(std::string_view text,
 }  // namespace
 
 CaptureInput read_capture(const std::string& path) {
-  const std::vector<uint8_t> bytes = read_file_bytes(path);
   CaptureInput input;
   try {
-    input.format = detect_capture_format(bytes);
+    // From the first bytes alone, so that a file of another kind is named at once, not after
+    // reading all of it (a bag of gigabytes, /dev/zero).
+    input.format = detect_capture_format(read_file_head(path, kFormatProbeBytes));
   } catch (const link::CaptureError& e) {
     throw link::CaptureError(fmt::format("{}: {}", path, e.what()));
   }
+  // libpcap reads a pcap itself; the other formats are parsed from memory.
+  const std::vector<uint8_t> bytes =
+      input.format == CaptureFormat::kPcap ? std::vector<uint8_t>{} : read_file_bytes(path);
   switch (input.format) {
     case CaptureFormat::kPcap:
       input.can = link::read_can_pcap(path, input.read_problems);

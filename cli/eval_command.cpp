@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/option_checks.hpp"
 #include "common/error.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/trajectory_io.hpp"
@@ -174,12 +175,13 @@ void add_eval_command(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--json", options->json, "Print a JSON object instead of a table");
   cmd->add_option("--max-diff", config.max_diff_s, "Max time difference to associate poses [s]")
-      ->check(CLI::NonNegativeNumber)
+      ->check(finite_at_least(0.0))
       ->capture_default_str();
   cmd->add_option("--offset", config.offset_s, "Time offset added to the estimate's stamps [s]")
+      ->check(finite_in(-1e10, 1e10))
       ->capture_default_str();
   cmd->add_option("--rpe-delta", config.rpe_delta, "RPE pair distance, in --rpe-unit")
-      ->check(CLI::PositiveNumber)
+      ->check(finite_at_least(0.0, /*exclusive=*/true))
       ->capture_default_str();
   cmd->add_option("--rpe-unit", options->rpe_unit_name,
                   "Unit of --rpe-delta: m (gt path length), s (gt time), frames (matched poses)")
@@ -189,7 +191,7 @@ void add_eval_command(CLI::App& app) {
                 "RPE over all pose pairs delta apart, not only consecutive ones");
   cmd->add_option("--n-to-align", config.n_to_align,
                   "Align on the first N matched poses only (0 = all)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(whole_number())
       ->capture_default_str();
   cmd->callback([options] { run_eval(*options); });
 }

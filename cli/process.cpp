@@ -10,7 +10,10 @@
 #include <cerrno>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
+#include <ranges>
 #include <thread>
+#include <utility>
 
 #include "common/error.hpp"
 
@@ -87,6 +90,36 @@ void ChildProcess::signal(int signal_number) {
 }
 
 bool ChildProcess::running() { return !wait_for(std::chrono::milliseconds(0)).has_value(); }
+
+std::string ChildProcess::see_log() const {
+  const std::string tail = file_tail(log_path_, 3);
+  if (tail.empty()) return fmt::format("(see {})", log_path_.string());
+  return fmt::format("(see {}; its last lines:\n{})", log_path_.string(), tail);
+}
+
+std::string file_tail(const std::filesystem::path& path, std::size_t max_lines) {
+  constexpr std::streamoff kTailBytes = 4096;
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  if (!in) return {};
+  const std::streamoff size = in.tellg();
+  const std::streamoff start = size > kTailBytes ? size - kTailBytes : 0;
+  in.seekg(start);
+  std::string text(static_cast<size_t>(size - start), '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
+  text.resize(static_cast<size_t>(in.gcount()));
+  std::vector<std::string> lines;
+  bool partial = start > 0;  // the first line read may be the end of a longer one
+  for (const auto part : std::views::split(text, '\n')) {
+    if (std::exchange(partial, false)) continue;
+    std::string line(part.begin(), part.end());
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") != std::string::npos) lines.push_back("  " + line);
+  }
+  const size_t first = lines.size() > max_lines ? lines.size() - max_lines : 0;
+  std::string joined;
+  for (size_t i = first; i < lines.size(); ++i) joined += (i > first ? "\n" : "") + lines[i];
+  return joined;
+}
 
 std::vector<std::filesystem::path> path_directories() {
   std::vector<std::filesystem::path> dirs;

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/option_checks.hpp"
 #include "cli/run_report.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
@@ -238,6 +239,15 @@ void refuse_what_hil_ignores(const CLI::App& cmd) {
     const std::string name(word.begin(), word.end());
     if (cmd.count(name) > 0) given.push_back(name);
   }
+  if (cmd.count("--mode") > 0) {
+    const auto mode = cmd.get_option("--mode")->as<std::string>();
+    if (mode != "qlio" && mode != "rqrs") {
+      throw common::InputError(fmt::format(
+          "--hil --mode {}: the daemons run the split modes only (qlio, rqrs); leave --mode out "
+          "for qlio, or run --mode {} without --hil",
+          mode, mode));
+    }
+  }
   if (given.empty()) return;
   throw common::InputError(fmt::format(
       "--hil: {} not taken: the daemons read every setting from --profile. Set it in a copy of "
@@ -296,11 +306,11 @@ void add_run_command(CLI::App& app) {
                   "qlio: bits per residual l_z (default: the profile's qlio.l_z)")
       ->check(CLI::Range(1, 8));
   cmd->add_option("--rthr", opts->r_thr_m, "Residual quantizer range r_thr [m] (0: the profile's)")
-      ->check(CLI::Range(0.0, 10.0));
+      ->check(finite_in(0.0, 10.0));
   cmd->add_option("--gate", opts->r_gate_m,
                   "Residual gate r_gate [m]: beyond r_thr the end cells saturate up to it (0: the "
                   "gate is r_thr, the paper; default: the profile's r_gate_m)")
-      ->check(CLI::Range(0.0, 10.0));
+      ->check(finite_in(0.0, 10.0));
   cmd->add_option("--rq-mode", opts->rq_mode,
                   "rQ vector: normal (unit normal + signed residual) or residual (n = z u); "
                   "default: the profile's qlio.rq_mode")
@@ -325,7 +335,7 @@ void add_run_command(CLI::App& app) {
                   "qlio/rqrs: the co-processor's plane threshold [m], every neighbour within it of "
                   "the fitted plane (default: the profile's qlio.plane_threshold_m, else "
                   "mapping.plane_threshold_m)")
-      ->check(CLI::Range(1e-4, 10.0));
+      ->check(finite_in(1e-4, 10.0));
   cmd->add_option("--residual-anchor", opts->residual_anchor,
                   "qlio: with --refine, where the residuals sent are exact for the host's model: "
                   "prior (the plane's residual at the IMU prior) or refined (corrected for the "
@@ -353,7 +363,7 @@ void add_run_command(CLI::App& app) {
       ->check(CLI::Range(0, 65535));
   cmd->add_option("--limit", opts->limit_s,
                   "bag: run on the first S seconds of data only (0: all; --hil: --duration)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(finite_at_least(0.0));
   cmd->add_flag("--hil", opts->hil,
                 "Hardware-in-the-loop: qlio-link, qlio-host and qlio-coprocessor as processes "
                 "over the emulated --link (can:R, canfd:A/D, uart:B; default canfd:1M/5M), then "
@@ -368,12 +378,14 @@ void add_run_command(CLI::App& app) {
                   "Output directory: trajectory.tum, scans.csv, summary.json")
       ->capture_default_str();
   cmd->add_option("--duration", opts->duration_s, "sim: seconds to simulate")
-      ->check(CLI::Range(0.5, 86400.0))
+      ->check(finite_in(0.5, 86400.0))
       ->capture_default_str();
-  cmd->add_option("--seed", opts->seed, "sim: world and noise seed (0: the sequence's own)");
+  cmd->add_option("--seed", opts->seed, "sim: world and noise seed (0: the sequence's own)")
+      ->check(whole_number());
   cmd->add_option("--noise-seed", opts->noise_seed,
                   "sim: another realization of the sensor noise on the same world and route (0: "
-                  "the sequence's own)");
+                  "the sequence's own)")
+      ->check(whole_number());
   cmd->add_option("--columns", opts->columns, "sim: OS1-128 columns (0: the profile's)")
       ->check(CLI::IsMember({0, 512, 1024, 2048}));
   cmd->add_flag("!--no-noise", opts->noise, "sim: exact IMU and ranges");

@@ -134,8 +134,8 @@ void wait_for_file(ChildProcess& child, const fs::path& path) {
   const auto deadline = std::chrono::steady_clock::now() + 15s;
   while (!fs::exists(path)) {
     if (!child.running() || std::chrono::steady_clock::now() > deadline) {
-      throw common::InputError(fmt::format("{} did not come up (no {}; see {})", child.name(),
-                                           path.string(), child.log_path().string()));
+      throw common::InputError(fmt::format("{} did not come up (no {}) {}", child.name(),
+                                           path.string(), child.see_log()));
     }
     std::this_thread::sleep_for(20ms);
   }
@@ -187,10 +187,9 @@ void run_processes(const RunOptions& o, const HilLink& link, const HilData& data
   }
   auto check = [](ChildProcess& p, const std::optional<int>& exit) {
     if (exit == 0) return;
-    throw common::InputError(
-        fmt::format("{} {} (see {})", p.name(),
-                    exit ? fmt::format("exited with {}", *exit) : std::string("did not finish"),
-                    p.log_path().string()));
+    throw common::InputError(fmt::format(
+        "{} {} {}", p.name(),
+        exit ? fmt::format("exited with {}", *exit) : std::string("did not finish"), p.see_log()));
   };
   check(*coprocessor, cop_exit);
   check(*host, host_exit);
@@ -208,8 +207,7 @@ nlohmann::json virtual_time_run(const RunOptions& o, const HilData& data, const 
   if (o.background != "none") args.insert(args.end(), {"--background", o.background});
   ChildProcess run(find_tool("qlio", "cli"), args, dir / "virtual.log");
   if (run.wait_for(std::chrono::minutes(30)).value_or(-1) != 0) {
-    throw common::InputError(
-        fmt::format("the virtual-time run failed (see {})", (dir / "virtual.log").string()));
+    throw common::InputError(fmt::format("the virtual-time run failed {}", run.see_log()));
   }
   return read_json_file(out / "summary.json");
 }
@@ -242,7 +240,7 @@ nlohmann::json link_figures(const nlohmann::json& report, double span_s) {
 
 void run_hil(const RunOptions& options) {
   RunOptions o = options;
-  if (o.mode == "central") o.mode = "qlio";
+  if (o.mode == "central") o.mode = "qlio";  // the default: the callback refused it if given
   if (o.link.empty()) o.link = "canfd:1M/5M";
   const fs::path dir = make_output_dir(o.out_dir);
   const HilLink link = hil_link(o, fs::absolute(dir));

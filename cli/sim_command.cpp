@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "cli/commands.hpp"
+#include "cli/option_checks.hpp"
 #include "common/error.hpp"
 #include "dataset/bag_writer.hpp"
 #include "dataset/metrics.hpp"
@@ -283,9 +284,10 @@ void add_sim_command(CLI::App& app) {
       ->check(CLI::IsMember({"ouster", "livox"}))
       ->capture_default_str();
   cmd->add_option("--duration", opts->duration_s, "Simulated seconds")
-      ->check(CLI::Range(0.1, 86400.0))
+      ->check(finite_in(0.1, 86400.0))
       ->capture_default_str();
   cmd->add_option("--seed", opts->seed, "World and noise seed (0: the sequence's own)")
+      ->check(whole_number())
       ->capture_default_str();
   cmd->add_option("--out", opts->out_dir,
                   "Output directory: NAME.bag, groundtruth.tum, pose_inW.csv")

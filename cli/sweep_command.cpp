@@ -18,9 +18,11 @@
 #include <thread>
 
 #include "cli/commands.hpp"
+#include "cli/option_checks.hpp"
 #include "cli/process.hpp"
 #include "common/error.hpp"
 #include "dataset/sim_trajectory.hpp"
+#include "sim_link/link_config.hpp"
 
 namespace qlio::cli {
 namespace {
@@ -198,9 +200,13 @@ void make_bags(const SweepOptions& o, const std::vector<Job>& jobs) {
         command_line(binary,
                      {"sim", "--sequence", job.sequence, "--sensor", job.sensor, "--duration",
                       fmt::format("{}", o.duration_s), "--out", dir.string(), "--json"}) +
-        " > " + shell_quote((dir / "sim.json").string()) + " 2> /dev/null";
+        " > " + shell_quote((dir / "sim.json").string()) + " 2> " +
+        shell_quote((dir / "sim.log").string());
     if (std::system(cmd.c_str()) != 0) {
-      throw common::InputError(fmt::format("simulating {} {} failed", job.sensor, job.sequence));
+      const std::string tail = file_tail(dir / "sim.log", 3);
+      throw common::InputError(
+          fmt::format("simulating {} {} with {} failed (see {}{}{})", job.sensor, job.sequence,
+                      binary, (dir / "sim.log").string(), tail.empty() ? "" : ":\n", tail));
     }
     std::ofstream(marker) << "ok\n";
   }
@@ -469,6 +475,31 @@ void collect(const SweepOptions& o, const std::vector<Job>& jobs) {
   std::cout << md;
 }
 
+/// A run that diverged wrote its summary and is an X in the tables; a run of this sweep with no
+/// summary failed (bad arguments, a crash, a missing binary) and fails the sweep, naming the first
+/// one. --collect may come while runs are still going, so it fails only when none has finished.
+void require_summaries(const SweepOptions& o, const std::vector<Job>& jobs) {
+  std::vector<const Job*> missing;
+  for (const auto& job : jobs) {
+    if (!std::filesystem::exists(summary_path(o, job))) missing.push_back(&job);
+  }
+  const auto runs = std::filesystem::path(o.out_dir) / "runs";
+  if (o.collect_only) {
+    if (missing.size() < jobs.size()) return;
+    throw common::InputError(fmt::format(
+        "--collect: none of the {} runs has a summary.json under {} (run them first, e.g. "
+        "--emit-jobs | parallel)",
+        jobs.size(), runs.string()));
+  }
+  if (missing.empty()) return;
+  const auto log = runs / missing.front()->key() / "stderr.txt";
+  const std::string tail = file_tail(log, 2);
+  throw common::InputError(
+      fmt::format("{} of {} runs failed without a summary.json (X in the "
+                  "tables); the first, {}{}{}",
+                  missing.size(), jobs.size(), log.string(), tail.empty() ? "" : ":\n", tail));
+}
+
 void sweep(const SweepOptions& o) {
   const auto& names = dataset::sequence_names();
   for (const auto& s : o.sequences) {
@@ -476,6 +507,16 @@ void sweep(const SweepOptions& o) {
       throw common::InputError(
           fmt::format("--sequences: unknown sequence '{}' (valid: {})", s, fmt::join(names, ", ")));
     }
+  }
+  // Emitted jobs may run on other hosts, where the binary's path is theirs.
+  const bool runs_here = !o.collect_only && (o.bags || !o.emit_jobs);
+  if (runs_here && !o.qlio_binary.empty() && ::access(o.qlio_binary.c_str(), X_OK) != 0) {
+    throw common::InputError(fmt::format("--qlio {}: not an executable file", o.qlio_binary));
+  }
+  try {
+    sim_link::validate(sim_link::parse_link_spec(o.link));
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("--link: {}", e.what()));
   }
   const std::vector<Job> jobs = build_jobs(o);
   if (o.bags && !o.collect_only) make_bags(o, jobs);
@@ -491,6 +532,7 @@ void sweep(const SweepOptions& o) {
   std::filesystem::create_directories(std::filesystem::path(o.out_dir) / "runs");
   if (!o.collect_only) run_jobs(o, jobs);
   collect(o, jobs);
+  require_summaries(o, jobs);
 }
 
 }  // namespace
@@ -511,7 +553,7 @@ void add_sweep_command(CLI::App& app) {
       ->check(CLI::IsMember({"ouster", "livox"}))
       ->delimiter(',');
   cmd->add_option("--duration", o->duration_s, "Seconds per run")
-      ->check(CLI::Range(1.0, 3600.0))
+      ->check(finite_in(1.0, 3600.0))
       ->capture_default_str();
   cmd->add_option("--link", o->link, "Link of every run")->capture_default_str();
   cmd->add_option("--lp-values", o->lp_values, "l_p values of the l_p table")

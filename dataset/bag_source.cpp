@@ -6,6 +6,7 @@
 
 #include <limits>
 #include <map>
+#include <set>
 #include <span>
 #include <utility>
 
@@ -37,6 +38,7 @@ struct Stream {
   uint64_t read = 0;  ///< messages decoded so far
   std::optional<common::SensorEvent> head;
   common::Stamp last{std::numeric_limits<int64_t>::min()};
+  ros::Time begin, end;  ///< the bag's record times of the topic
 };
 
 /// Sort key of a head event: time, then IMU before a scan at the same time.
@@ -138,6 +140,18 @@ void BagSource::Impl::add_stream(const std::string& path, const rosbag::Bag& bag
   s.view = std::make_unique<rosbag::View>(bag, rosbag::TopicQuery(s.topic));
   if (s.view->getConnections().empty()) return;
   s.it = s.view->begin();
+  s.begin = s.view->getBeginTime();
+  s.end = s.view->getEndTime();
+  for (const auto& other : streams) {
+    // Bags split in time are merged; the same data twice would be read twice.
+    if (other.topic == s.topic && other.begin < s.end && s.begin < other.end) {
+      throw InputError(
+          fmt::format("bags {} and {} both hold topic {} over the same time ({:.3f}-{:.3f} s and "
+                      "{:.3f}-{:.3f} s): give each recording once",
+                      other.bag, path, s.topic, other.begin.toSec(), other.end.toSec(),
+                      s.begin.toSec(), s.end.toSec()));
+    }
+  }
   topics.push_back({path, s.topic, expected_type(role, profile.lidar).datatype, s.view->size()});
   streams.push_back(std::move(s));
 }
@@ -217,7 +231,13 @@ BagSource::BagSource(const std::vector<std::filesystem::path>& bag_paths,
   impl_->profile = profile;
   impl_->config = config;
   std::map<std::string, std::vector<std::string>> seen;
+  std::set<std::filesystem::path> given;
   for (const auto& path : bag_paths) {
+    std::error_code ec;
+    const auto canonical = std::filesystem::weakly_canonical(path, ec);
+    if (!given.insert(ec ? path : canonical).second) {
+      throw InputError(fmt::format("bag {} is given twice", path.string()));
+    }
     impl_->paths.push_back(path.string());
     impl_->add_bag(path.string(), seen);
   }

@@ -166,12 +166,40 @@ DatasetProfile load_dataset_profile(std::string_view name_or_path) {
   return parse_dataset_profile(read_profile_text(path), path.string(), path.stem().string());
 }
 
+namespace {
+
+void reject_duplicate_keys(const YAML::Node& node, std::string_view source,
+                           const std::string& where) {
+  if (node.IsSequence()) {
+    for (size_t i = 0; i < node.size(); ++i) {
+      reject_duplicate_keys(node[i], source, fmt::format("{}[{}]", where, i));
+    }
+    return;
+  }
+  if (!node.IsMap()) return;
+  std::set<std::string> seen;
+  for (const auto& entry : node) {
+    const std::string key = entry.first.IsScalar() ? entry.first.Scalar() : "(complex key)";
+    const std::string path = where.empty() ? key : where + "." + key;
+    if (!seen.insert(key).second) {
+      throw InputError(fmt::format("{}: {}: the key is given twice (line {})", source, path,
+                                   entry.first.Mark().line + 1));
+    }
+    reject_duplicate_keys(entry.second, source, path);
+  }
+}
+
+}  // namespace
+
 YAML::Node parse_yaml_document(std::string_view yaml_text, std::string_view source) {
+  YAML::Node root;
   try {
-    return YAML::Load(std::string(yaml_text));
+    root = YAML::Load(std::string(yaml_text));
   } catch (const YAML::Exception& e) {
     throw InputError(fmt::format("{}: invalid YAML: {}", source, e.what()));
   }
+  reject_duplicate_keys(root, source, "");
+  return root;
 }
 
 namespace {

@@ -62,19 +62,22 @@ std::vector<std::string_view> split_fields(std::string_view line) {
 class DataLineReader {
  public:
   explicit DataLineReader(const std::filesystem::path& path) : path_(path), in_(path) {
+    std::error_code ec;
+    if (std::filesystem::is_directory(path, ec)) {
+      throw common::InputError(quoted(path) + " is a directory, not a trajectory file");
+    }
     if (!in_) throw common::InputError("cannot open trajectory file " + quoted(path));
   }
 
   /// Advances to the next data line; false at the end of the file.
   bool next() {
-    while (std::getline(in_, line_)) {
+    while (read_line()) {
       ++line_number_;
       const std::string_view content = trim(std::string_view(line_).substr(0, line_.find('#')));
       if (content.empty()) continue;
       fields_ = split_fields(content);
       return true;
     }
-    if (in_.bad()) fail("read error");
     return false;
   }
 
@@ -86,6 +89,25 @@ class DataLineReader {
   }
 
  private:
+  /// A trajectory line is some 100 bytes; a file with none this short is not a trajectory.
+  static constexpr std::size_t kMaxLineBytes = 64 * 1024;
+
+  /// std::getline with a bound, so that a file without newlines (binary, /dev/zero) is refused
+  /// instead of read into memory whole.
+  bool read_line() {
+    line_.clear();
+    std::streambuf* buf = in_.rdbuf();
+    for (auto c = buf->sbumpc(); c != std::char_traits<char>::eof(); c = buf->sbumpc()) {
+      if (c == '\n') return true;
+      if (line_.size() == kMaxLineBytes) {
+        ++line_number_;
+        fail(fmt::format("line longer than {} bytes: not a trajectory file", kMaxLineBytes));
+      }
+      line_.push_back(static_cast<char>(c));
+    }
+    return !line_.empty();
+  }
+
   std::filesystem::path path_;
   std::ifstream in_;
   std::string line_;

@@ -1,6 +1,7 @@
 #pragma once
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <yaml-cpp/yaml.h>
 
 #include <array>
@@ -44,7 +45,9 @@ class YamlSection {
   /// A finite number in [lo, hi].
   double number_in(std::string_view key, const YAML::Node& node, double lo, double hi) const {
     const auto value = scalar<double>(key, node);
-    if (!(value >= lo && value <= hi)) fail(key, fmt::format("must be in [{}, {}]", lo, hi));
+    if (!(value >= lo && value <= hi)) {
+      fail(key, fmt::format("must be in [{}, {}] (got {})", lo, hi, node.Scalar()));
+    }
     return value;
   }
 
@@ -66,6 +69,16 @@ class YamlSection {
       for (const auto& k : known) valid += (valid.empty() ? "" : ", ") + k;
       fail(where.empty() ? key : fmt::format("{}.{}", where, key),
            fmt::format("unknown key (valid keys: {})", valid));
+    }
+  }
+
+  /// The document's own sections: "SOURCE: unknown top-level section 'x' (valid: ...)".
+  void reject_unknown_top_level(const YAML::Node& root, const std::set<std::string>& known) const {
+    for (const auto& entry : root) {
+      const auto key = entry.first.as<std::string>();
+      if (known.count(key) != 0) continue;
+      throw common::InputError(fmt::format("{}: unknown top-level section '{}' (valid: {})",
+                                           source_, key, fmt::join(known, ", ")));
     }
   }
 
@@ -95,7 +108,8 @@ class YamlSection {
   std::string source_, section_;
 };
 
-/// Parses a whole YAML document, wrapping syntax errors as InputError naming `source`.
+/// Parses a whole YAML document, wrapping syntax errors as InputError naming `source`. A key
+/// given twice in one map is an error too (YAML forbids it; yaml-cpp would keep the first).
 YAML::Node parse_yaml_document(std::string_view yaml_text, std::string_view source);
 
 /// Reads a text file (a profile); InputError naming the path if it cannot be opened.

@@ -29,7 +29,7 @@ void read_section(const YAML::Node& root, std::string_view source, const std::st
 
 int positive_int(const YamlSection& s, std::string_view key, const YAML::Node& node, int max) {
   const auto value = s.scalar<int>(key, node);
-  if (value < 1 || value > max) s.fail(key, fmt::format("must be in [1, {}]", max));
+  if (value < 1 || value > max) s.fail(key, fmt::format("must be in [1, {}] (got {})", max, value));
   return value;
 }
 
@@ -97,7 +97,7 @@ void read_mapping(const YAML::Node& root, std::string_view source, CentralConfig
                    c.association.max_neighbor_dist2_m2 = s.number_in(key, n, 0.0, 1e4);
                  }
                  if (key == "plane_threshold_m") {
-                   c.association.plane_threshold_m = s.number_in(key, n, 0.0, 10.0);
+                   c.association.plane_threshold_m = s.number_in(key, n, 1e-4, 10.0);
                  }
                  if (key == "laser_point_cov_m2") {
                    c.laser_point_var_m2 = s.number_in(key, n, 1e-12, 1e3);
@@ -210,6 +210,10 @@ LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source
   const YAML::Node root = dataset::parse_yaml_document(yaml_text, source);
   CentralConfig& c = profile.central;
   c.T_body_lidar = profile.dataset.T_body_lidar;
+  // A misspelled section would silently leave all of its settings at their defaults.
+  YamlSection(std::string(source), "profile")
+      .reject_unknown_top_level(root,
+                                {"dataset", "imu", "preprocess", "mapping", "estimator", "qlio"});
   try {
     read_imu(root, source, c);
     read_preprocess(root, source, c);

@@ -17,6 +17,27 @@ constexpr double kMaxRateBps = 1e12;
 }
 
 // "500k", "1M", "2.5M", "921600" -> bit/s; `name` names the rate in the error messages.
+constexpr const char* kNotARate =
+    " is not a number (bit/s, with an optional k or M suffix: 500k, 1M, 2.5M, 921600)";
+
+/// ISO 11898-1: classic CAN and CAN FD's arbitration phase run at up to 1 Mbit/s; CAN FD's data
+/// phase is at least as fast as its arbitration phase. The problem, empty if none.
+std::string can_rate_problem(const LinkConfig& config) {
+  constexpr double kMaxArbitrationBps = 1e6;
+  if (config.kind != LinkKind::kCan && config.kind != LinkKind::kCanFd) return {};
+  const bool fd = config.kind == LinkKind::kCanFd;
+  if (config.bitrate_bps > kMaxArbitrationBps) {
+    return std::string(fd ? "arbitration bitrate " : "bitrate ") + format_rate(config.bitrate_bps) +
+           " exceeds 1 Mbit/s, the most " + (fd ? "CAN FD's arbitration phase" : "classic CAN") +
+           " runs at (ISO 11898-1)" + (fd ? "" : "; for a faster link use canfd:ARB/DATA");
+  }
+  if (fd && config.data_bitrate_bps < config.bitrate_bps) {
+    return "data bitrate " + format_rate(config.data_bitrate_bps) +
+           " is below the arbitration bitrate " + format_rate(config.bitrate_bps);
+  }
+  return {};
+}
+
 double parse_rate(std::string_view spec, std::string_view name, std::string_view text) {
   const std::string quoted = std::string(name) + " '" + std::string(text) + "'";
   std::string_view digits = text;
@@ -35,7 +56,7 @@ double parse_rate(std::string_view spec, std::string_view name, std::string_view
       seen_point = true;
       continue;
     }
-    if (c < '0' || c > '9') fail(spec, quoted + " is not a number");
+    if (c < '0' || c > '9') fail(spec, quoted + kNotARate);
     seen_digit = true;
     const auto digit = static_cast<std::uint64_t>(c - '0');
     if (seen_point) {
@@ -47,7 +68,7 @@ double parse_rate(std::string_view spec, std::string_view name, std::string_view
       whole = whole * 10 + digit;
     }
   }
-  if (!seen_digit) fail(spec, quoted + " is not a number");
+  if (!seen_digit) fail(spec, quoted + kNotARate);
   if (whole > static_cast<std::uint64_t>(kMaxRateBps) / multiplier) {
     fail(spec, quoted + " is out of range (at most 1e12 bit/s)");
   }
@@ -120,6 +141,9 @@ void validate(const LinkConfig& config) {
       require_positive_finite(config.bitrate_bps, "bitrate_bps");
       if (config.kind == LinkKind::kCanFd) {
         require_positive_finite(config.data_bitrate_bps, "data_bitrate_bps");
+      }
+      if (const std::string problem = can_rate_problem(config); !problem.empty()) {
+        throw std::invalid_argument("link config: " + problem);
       }
       require_non_negative_finite(config.isotp.stmin_s, "isotp.stmin_s");
       require_non_negative_finite(config.isotp.n_bs_timeout_s, "isotp.n_bs_timeout_s");
@@ -197,6 +221,7 @@ LinkConfig parse_link_spec(std::string_view spec) {
     fail(spec,
          "unknown kind '" + std::string(kind) + "' (expected ideal, can, canfd, uart or spi)");
   }
+  if (const std::string problem = can_rate_problem(config); !problem.empty()) fail(spec, problem);
   return config;
 }
 

@@ -99,6 +99,23 @@ TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
   expect_input_error({"--source", "sim:day02", "--profile", "nope"}, out, "profile 'nope'");
   expect_input_error({"--source", "sim:day02", "--gt", "gt.tum"}, out,
                      "--gt applies to bag sources");
+  // Numbers CLI11's own checks would let through: NaN, and a negative seed wrapped to 2^64 - 1.
+  const struct {
+    std::vector<std::string> args;
+    std::string says;
+  } numbers[] = {
+      {{"--rthr", "nan"}, "--rthr: 'nan' is not a finite number in [0, 10]"},
+      {{"--limit", "-1"}, "--limit: '-1' is not a finite number >= 0"},
+      {{"--noise-seed", "-1"}, "--noise-seed: '-1' is not a whole number"},
+      {{"--seed", "99999999999999999999"}, "--seed: '99999999999999999999' is not a whole number"},
+  };
+  for (const auto& n : numbers) {
+    std::vector<std::string> args{"run", "--out", out};
+    args.insert(args.end(), n.args.begin(), n.args.end());
+    const CliRun bad = run_qlio(args);
+    EXPECT_NE(bad.code, 0) << n.says;
+    EXPECT_NE(bad.err.find(n.says), std::string::npos) << bad.err;
+  }
   const CliRun run = run_qlio({"run", "--mode", "split", "--out", out});
   EXPECT_NE(run.code, 0);
   EXPECT_NE(run.err.find("split"), std::string::npos) << run.err;

@@ -215,6 +215,34 @@ TEST(RunHilErrors, AFlagTheDaemonsDoNotTakeIsRefusedByName) {
   EXPECT_FALSE(std::filesystem::exists(dir.path() / "link_report.json"));
 }
 
+TEST(RunHilErrors, AModeTheDaemonsDoNotRunIsRefused) {
+  TempDir dir;
+  for (const char* mode : {"central", "int8"}) {
+    const CliRun run = run_qlio({"run", "--hil", "--mode", mode, "--out", dir.path().string()});
+    EXPECT_EQ(run.code, 2) << mode;
+    EXPECT_NE(run.err.find(std::string("--hil --mode ") + mode +
+                           ": the daemons run the split modes only (qlio, rqrs)"),
+              std::string::npos)
+        << run.err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "report.json"));
+}
+
+// A daemon's own error reaches the terminal, not only its log.
+TEST(RunHilErrors, ADaemonsErrorIsShownWithItsLog) {
+  TempDir dir;
+  const auto bag = dir.path() / "garbage.bag";
+  std::ofstream(bag) << std::string(5000, 'x');
+  const CliRun run = run_qlio({"run", "--hil", "--duration", "2", "--source", "bag:" + bag.string(),
+                               "--out", (dir.path() / "out").string()});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("qlio-host did not come up"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("host.log; its last lines:\n  qlio-host: bag " + bag.string() +
+                         ": not a ROS bag"),
+            std::string::npos)
+      << run.err;
+}
+
 TEST(RunHilErrors, WhatTheLinkCannotHaveIsRefusedBeforeAnyProcessStarts) {
   TempDir dir;
   const struct {

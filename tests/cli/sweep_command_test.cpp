@@ -262,6 +262,55 @@ TEST(SweepCommand, CollectTabulatesTheSummariesAndMarksTheRestX) {
   EXPECT_NE(md.str().find("| l_z=4 | X | X | X |"), std::string::npos) << md.str();
 }
 
+TEST(SweepCommand, CollectWithNoFinishedRunIsAnInputError) {
+  TempDir dir;
+  const auto out = dir.path() / "sweep";
+  const CliRun run = run_qlio({"sweep", "--collect", "--tables", "lnlz", "--sensors", "livox",
+                               "--sequences", "night13", "--out", out.string()});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("--collect: none of the 12 runs has a summary.json under " +
+                         (out / "runs").string()),
+            std::string::npos)
+      << run.err;
+}
+
+// A run that leaves no summary (here: its binary rejects every run) fails the sweep and names
+// the run's log; the tables are still written, X for it.
+TEST(SweepCommand, ARunWithoutASummaryFailsTheSweep) {
+  TempDir dir;
+  const auto out = dir.path() / "sweep";
+  const auto fake = dir.path() / "fake-qlio";
+  {
+    std::ofstream script(fake);
+    script << "#!/bin/sh\necho \"fake-qlio: error: no\" >&2\nexit 2\n";
+  }
+  std::filesystem::permissions(fake, std::filesystem::perms::owner_all);
+  const CliRun run =
+      run_qlio({"sweep", "--no-bags", "--tables", "lnlz", "--sensors", "livox", "--sequences",
+                "night13", "--out", out.string(), "--qlio", fake.string(), "-j", "2"});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("12 of 12 runs failed without a summary.json"), std::string::npos)
+      << run.err;
+  EXPECT_NE(run.err.find("stderr.txt:\n  fake-qlio: error: no"), std::string::npos) << run.err;
+  EXPECT_TRUE(std::filesystem::exists(out / "tables.md"));
+}
+
+TEST(SweepCommand, ABadLinkOrBinaryIsNamedBeforeAnyRun) {
+  TempDir dir;
+  const auto out = dir.path() / "sweep";
+  const CliRun link = run_qlio({"sweep", "--emit-jobs", "--link", "can:abc", "--out", out.string(),
+                                "--qlio", qlio_binary()});
+  EXPECT_EQ(link.code, 2);
+  EXPECT_NE(link.err.find("--link: link 'can:abc'"), std::string::npos) << link.err;
+  EXPECT_TRUE(link.out.empty()) << link.out;
+  const CliRun binary =
+      run_qlio({"sweep", "--tables", "lnlz", "--out", out.string(), "--qlio", "/nonexistent/q"});
+  EXPECT_EQ(binary.code, 2);
+  EXPECT_NE(binary.err.find("--qlio /nonexistent/q: not an executable file"), std::string::npos)
+      << binary.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
 TEST(SweepCommand, UnknownSequenceIsAnInputError) {
   TempDir dir;
   const auto out = dir.path() / "sweep";

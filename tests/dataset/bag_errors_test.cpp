@@ -338,6 +338,18 @@ TEST(BagErrors, TimeGoingBackwardsOnATopic) {
                     HasSubstr("time goes backwards")));
 }
 
+TEST(BagErrors, TheSameRecordingTwiceIsRefused) {
+  TempDir dir;
+  const auto bag = write_ouster_bag(dir, BagCompression::kNone);
+  EXPECT_THAT(read_error({bag, bag}, small_ouster_profile()),
+              AllOf(HasSubstr("good.bag"), HasSubstr("given twice")));
+  const auto copy = dir.file("copy.bag");
+  std::filesystem::copy_file(bag, copy);
+  EXPECT_THAT(read_error({bag, copy}, small_ouster_profile()),
+              AllOf(HasSubstr("good.bag"), HasSubstr("copy.bag"),
+                    HasSubstr("/os_cloud_node/points"), HasSubstr("over the same time")));
+}
+
 TEST(BagErrors, NoBagsGiven) {
   EXPECT_THROW(BagSource({}, small_ouster_profile()), common::InputError);
 }

@@ -218,5 +218,22 @@ TEST(TrajectoryIo, MissingOrEmptyFileNamesThePath) {
   }
 }
 
+TEST(TrajectoryIo, BinaryFileOrDirectoryIsRefusedByName) {
+  // 100 kB without a newline (a binary file, /dev/zero): refused at the first 64 KiB, not read
+  // whole; the last line of a file may lack its newline.
+  const auto binary = write_text("zeros.tum", "1.0 0 0 0 0 0 0 1\n" + std::string(100'000, '\0'));
+  expect_input_error([&] { read_trajectory(binary); }, binary, 2,
+                     "line longer than 65536 bytes: not a trajectory file");
+  EXPECT_EQ(read_tum(write_text("last.tum", "1.0 0 0 0 0 0 0 1\n2.0 0 0 0 0 0 0 1")).size(), 2u);
+  const auto dir = temp_path("a_directory");
+  std::filesystem::create_directories(dir);
+  try {
+    read_trajectory(dir);
+    ADD_FAILURE() << "no InputError";
+  } catch (const common::InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("'" + dir.string() + "' is a directory"));
+  }
+}
+
 }  // namespace
 }  // namespace qlio::dataset

@@ -131,6 +131,12 @@ TEST(LioProfile, BadValuesAreNamedErrors) {
   expect_error("qlio:\n  dither: true\n  rq_mode: residual\n",
                "qlio: QuantizerParams.dither needs mode kNormal");
   expect_error("qlio:\n  plane_threshold_m: 0\n", "qlio.plane_threshold_m: must be in");
+  expect_error("mapping:\n  plane_threshold_m: 0\n",
+               "mapping.plane_threshold_m: must be in [0.0001, 10] (got 0)");
+  expect_error("qlo:\n  l_z: 2\n",
+               "bad.yaml: unknown top-level section 'qlo' (valid: dataset, estimator, imu, "
+               "mapping, preprocess, qlio)");
+  expect_error("qlio:\n  l_z: 2\n  l_z: 7\n", "bad.yaml: qlio.l_z: the key is given twice (line");
   expect_error("qlio:\n  r_thr_m: 0.05\n  r_gate_m: 0.04\n",
                "bad.yaml: qlio: QuantizerParams.r_gate_m = 0.040000 must be 0");
 }

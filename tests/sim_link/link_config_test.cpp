@@ -81,14 +81,16 @@ TEST(ParseLinkSpec, RoundTripsThroughTheCanonicalSpec) {
 }
 
 TEST(ParseLinkSpec, NamesTheBadPart) {
-  EXPECT_EQ(parse_error("can:fast"), "link 'can:fast': bitrate 'fast' is not a number");
-  EXPECT_EQ(parse_error("can:"), "link 'can:': bitrate '' is not a number");
-  EXPECT_EQ(parse_error("can:k"), "link 'can:k': bitrate 'k' is not a number");
-  EXPECT_EQ(parse_error("can:-5"), "link 'can:-5': bitrate '-5' is not a number");
-  EXPECT_EQ(parse_error("can:1..5M"), "link 'can:1..5M': bitrate '1..5M' is not a number");
+  const std::string kRateHint = " (bit/s, with an optional k or M suffix: 500k, 1M, 2.5M, 921600)";
+  EXPECT_EQ(parse_error("can:fast"), "link 'can:fast': bitrate 'fast' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("can:"), "link 'can:': bitrate '' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("can:k"), "link 'can:k': bitrate 'k' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("can:-5"), "link 'can:-5': bitrate '-5' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("can:1..5M"),
+            "link 'can:1..5M': bitrate '1..5M' is not a number" + kRateHint);
   EXPECT_EQ(parse_error("can:0"), "link 'can:0': bitrate '0' must be positive");
   EXPECT_EQ(parse_error("can:1.5"), "link 'can:1.5': bitrate '1.5' is not a whole number of bit/s");
-  EXPECT_EQ(parse_error("can:5G"), "link 'can:5G': bitrate '5G' is not a number");
+  EXPECT_EQ(parse_error("can:5G"), "link 'can:5G': bitrate '5G' is not a number" + kRateHint);
   EXPECT_EQ(parse_error("can:2000000M"),
             "link 'can:2000000M': bitrate '2000000M' is out of range (at most 1e12 bit/s)");
   EXPECT_EQ(parse_error("can:99999999999999999999"),
@@ -98,16 +100,35 @@ TEST(ParseLinkSpec, NamesTheBadPart) {
   EXPECT_EQ(parse_error("canfd:1M"),
             "link 'canfd:1M': expected '<arbitration bitrate>/<data bitrate>' (e.g. "
             "'canfd:1M/5M')");
-  EXPECT_EQ(parse_error("canfd:1M/x"), "link 'canfd:1M/x': data bitrate 'x' is not a number");
-  EXPECT_EQ(parse_error("canfd:/5M"), "link 'canfd:/5M': arbitration bitrate '' is not a number");
-  EXPECT_EQ(parse_error("uart:fast"), "link 'uart:fast': baud rate 'fast' is not a number");
-  EXPECT_EQ(parse_error("spi:"), "link 'spi:': clock rate '' is not a number");
+  EXPECT_EQ(parse_error("canfd:1M/x"),
+            "link 'canfd:1M/x': data bitrate 'x' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("canfd:/5M"),
+            "link 'canfd:/5M': arbitration bitrate '' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("uart:fast"),
+            "link 'uart:fast': baud rate 'fast' is not a number" + kRateHint);
+  EXPECT_EQ(parse_error("spi:"), "link 'spi:': clock rate '' is not a number" + kRateHint);
   EXPECT_EQ(parse_error("ideal:1M"), "link 'ideal:1M': 'ideal' takes no rate");
   EXPECT_EQ(parse_error("lin:19200"),
             "link 'lin:19200': unknown kind 'lin' (expected ideal, can, canfd, uart or spi)");
   EXPECT_EQ(parse_error("CAN:1M"),
             "link 'CAN:1M': unknown kind 'CAN' (expected ideal, can, canfd, uart or spi)");
   EXPECT_EQ(parse_error(""), "link '': unknown kind '' (expected ideal, can, canfd, uart or spi)");
+}
+
+TEST(ParseLinkSpec, CanRatesWithinIso11898) {
+  EXPECT_NO_THROW(parse_link_spec("can:1M"));
+  EXPECT_NO_THROW(parse_link_spec("canfd:1M/1M"));
+  EXPECT_EQ(parse_error("can:2M"),
+            "link 'can:2M': bitrate 2M exceeds 1 Mbit/s, the most classic CAN runs at (ISO "
+            "11898-1); for a faster link use canfd:ARB/DATA");
+  EXPECT_EQ(parse_error("canfd:2M/5M"),
+            "link 'canfd:2M/5M': arbitration bitrate 2M exceeds 1 Mbit/s, the most CAN FD's "
+            "arbitration phase runs at (ISO 11898-1)");
+  EXPECT_EQ(parse_error("canfd:1M/500k"),
+            "link 'canfd:1M/500k': data bitrate 500k is below the arbitration bitrate 1M");
+  LinkConfig can = parse_link_spec("can:1M");
+  can.bitrate_bps = 1.5e6;
+  EXPECT_THROW(validate(can), std::invalid_argument);
 }
 
 TEST(Validate, RejectsInconsistentConfigs) {
