@@ -226,19 +226,60 @@ void run_central(const RunOptions& o) {
   }
 }
 
+/// The options of `names` (space-separated) given on the command line.
+std::vector<std::string> given_options(const CLI::App& cmd, std::string_view names) {
+  std::vector<std::string> given;
+  for (const auto word : std::views::split(names, ' ')) {
+    const std::string name(word.begin(), word.end());
+    if (cmd.count(name) > 0) given.push_back(name);
+  }
+  return given;
+}
+
+/// A flag this run would drop without a word is refused by name: a scan mode has no quantizer
+/// or split host, central without --link no link, a bag no simulator, a sim: source no --limit.
+void refuse_what_the_run_ignores(const CLI::App& cmd, const RunOptions& o) {
+  std::vector<std::string> problems;
+  const bool scan_mode = o.mode == "central" || o.mode == "int8" || o.mode == "draco";
+  if (const auto g = given_options(
+          cmd,
+          "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps "
+          "--refine --plane-threshold --residual-anchor --motion-samples --prior-spread --dither "
+          "--max-bytes");
+      scan_mode && !g.empty()) {
+    problems.push_back(fmt::format("{}: for the split modes (qlio, rqrs) only, not --mode {}",
+                                   fmt::join(g, ", "), o.mode));
+  }
+  if (cmd.count("--link") > 0 && o.link.empty()) {
+    problems.emplace_back("--link is empty (e.g. spi:10M)");
+  }
+  if (const auto g = given_options(cmd, "--impair --background --zero-compute");
+      o.mode == "central" && o.link.empty() && !g.empty()) {
+    problems.push_back(fmt::format(
+        "{}: only over a --link (--mode central without one runs in-process)", fmt::join(g, ", ")));
+  }
+  const bool sim = o.source.starts_with("sim:");
+  if (sim && cmd.count("--limit") > 0) {
+    problems.emplace_back("--limit bounds a bag: source; a sim: source takes --duration");
+  }
+  if (const auto g = given_options(cmd, "--duration --noise-seed --columns --no-noise");
+      !sim && !g.empty()) {
+    problems.push_back(fmt::format("{}: for a sim: source only, not a bag (--limit S bounds a bag)",
+                                   fmt::join(g, ", ")));
+  }
+  if (problems.empty()) return;
+  throw common::InputError(fmt::format("{}", fmt::join(problems, "; ")));
+}
+
 /// `--hil` starts the daemons with --profile alone, so a flag that overrides the profile (or
 /// shapes a sim: source) would be dropped without a word. It is refused instead, naming the way.
 void refuse_what_hil_ignores(const CLI::App& cmd) {
   // The flags that shape the run in-process; --hil passes none of them on.
-  constexpr std::string_view kIgnored =
+  const std::vector<std::string> given = given_options(
+      cmd,
       "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps --refine "
       "--plane-threshold --residual-anchor --motion-samples --prior-spread --dither --max-bytes "
-      "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise";
-  std::vector<std::string> given;
-  for (const auto word : std::views::split(kIgnored, ' ')) {
-    const std::string name(word.begin(), word.end());
-    if (cmd.count(name) > 0) given.push_back(name);
-  }
+      "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise");
   if (cmd.count("--mode") > 0) {
     const auto mode = cmd.get_option("--mode")->as<std::string>();
     if (mode != "qlio" && mode != "rqrs") {
@@ -399,7 +440,11 @@ void add_run_command(CLI::App& app) {
   cmd->add_flag("--json", opts->json, "Print the summary as JSON");
   cmd->add_flag("--quiet", opts->quiet, "No progress lines on stderr");
   cmd->callback([opts, cmd] {
-    if (opts->hil) refuse_what_hil_ignores(*cmd);
+    if (opts->hil) {
+      refuse_what_hil_ignores(*cmd);
+    } else {
+      refuse_what_the_run_ignores(*cmd, *opts);
+    }
     run(*opts);
   });
 }

@@ -64,17 +64,19 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
 
 constexpr const char* kLinkedCsvHeader =
     "stamp_s,scan_id,fused,points_in,points_preprocessed,points_downsampled,matches,in_range,"
-    "measurements,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,host_ms,"
+    "measurements,points_sent,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,host_"
+    "ms,"
     "encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms,abandoned\n";
 
 void write_row(std::ostream& out, const pipeline::LinkedScan& s) {
   out << fmt::format(
-      "{:.9f},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},"
+      "{:.9f},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},{:.4f},"
       "{:.4f},{:.4f},{}\n",
       s.t_k.sec(), s.scan_id, s.fused ? 1 : 0, s.points_in, s.points_preprocessed,
-      s.points_downsampled, s.matches, s.in_range, s.measurements, s.groups, s.message_bytes,
-      s.wire_bits, s.frames, s.iterations, s.coprocessor_ms, s.host_ms, s.encode_ms, s.decode_ms,
-      s.update_ms, 1e3 * s.link_s, 1e3 * s.latency_s, 1e3 * s.cycle_s, s.abandoned);
+      s.points_downsampled, s.matches, s.in_range, s.measurements, s.points_sent, s.groups,
+      s.message_bytes, s.wire_bits, s.frames, s.iterations, s.coprocessor_ms, s.host_ms,
+      s.encode_ms, s.decode_ms, s.update_ms, 1e3 * s.link_s, 1e3 * s.latency_s, 1e3 * s.cycle_s,
+      s.abandoned);
 }
 
 struct LinkedResult {
@@ -102,21 +104,26 @@ double mean(const std::vector<double>& v) {
 nlohmann::json linked_summary(const RunOptions& o, const Input& input,
                               const pipeline::LioProfile& profile, const pipeline::LinkedRun& run,
                               const LinkedResult& result, const std::filesystem::path& out) {
-  // Scans that carried measurements (the first scan only starts the map).
-  std::vector<pipeline::LinkedScan> measured;
+  const bool split = pipeline::is_split(run.config().mode);
+  // The per-scan figures are over the scans that carried measurements (the split's first scan
+  // only starts the map); the per-measurement ones charge every message of every fused scan,
+  // that first one's included.
+  std::vector<pipeline::LinkedScan> fused, measured;
   for (const auto& s : result.scans) {
-    if (s.fused && (s.measurements > 0 || !pipeline::is_split(run.config().mode))) {
-      measured.push_back(s);
-    }
+    if (!s.fused) continue;
+    fused.push_back(s);
+    if (s.measurements > 0 || !split) measured.push_back(s);
   }
   const auto bytes = column(measured, &pipeline::LinkedScan::message_bytes);
   const auto meas = column(measured, &pipeline::LinkedScan::measurements);
   const auto groups = column(measured, &pipeline::LinkedScan::groups);
   const auto wire = column(measured, &pipeline::LinkedScan::wire_bits);
+  const auto all_bytes = column(fused, &pipeline::LinkedScan::message_bytes);
+  const auto all_wire = column(fused, &pipeline::LinkedScan::wire_bits);
   const double total_meas = std::accumulate(meas.begin(), meas.end(), 0.0);
-  const double total_bytes = std::accumulate(bytes.begin(), bytes.end(), 0.0);
+  const double total_bytes = std::accumulate(all_bytes.begin(), all_bytes.end(), 0.0);
   const double total_groups = std::accumulate(groups.begin(), groups.end(), 0.0);
-  const double total_wire = std::accumulate(wire.begin(), wire.end(), 0.0);
+  const double total_wire = std::accumulate(all_wire.begin(), all_wire.end(), 0.0);
   const auto& q = run.config().quantizer;
   nlohmann::json j = {
       {"mode", o.mode},
@@ -156,10 +163,6 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
       {"bytes_per_scan_mean", mean(bytes)},
       {"bytes_per_scan_max", bytes.empty() ? 0.0 : *std::max_element(bytes.begin(), bytes.end())},
       {"bits_per_measurement", total_meas > 0 ? 8.0 * total_bytes / total_meas : 0.0},
-      {"paper_bits_per_measurement", total_meas > 0 ? protocol::paper_bits_per_measurement(
-                                                          q, static_cast<std::size_t>(total_groups),
-                                                          static_cast<std::size_t>(total_meas))
-                                                    : 0.0},
       {"wire_bits_per_scan_mean", mean(wire)},
       {"wire_bits_per_measurement", total_meas > 0 ? total_wire / total_meas : 0.0},
       {"encode_ms", distribution_json(column(measured, &pipeline::LinkedScan::encode_ms))},
@@ -181,6 +184,18 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
       {"peak_rss_kib", peak_rss_kib()},
       {"out_dir", out.string()},
   };
+  // The paper's count is of quantized residual codes: it has no meaning for float32 residuals
+  // (rqrs) or compressed scans.
+  if (run.config().mode == pipeline::RunMode::kQlio) {
+    j["paper_bits_per_measurement"] =
+        total_meas > 0
+            ? protocol::paper_bits_per_measurement(q, static_cast<std::size_t>(total_groups),
+                                                   static_cast<std::size_t>(total_meas))
+            : 0.0;
+  }
+  if (!split) {  // measurements are the points the host's estimator used; these, the points sent
+    j["points_sent_per_scan_mean"] = mean(column(measured, &pipeline::LinkedScan::points_sent));
+  }
   j["impairments"] = sim_link::to_string(run.config().link.impairments);
   if (const sim_link::CanBusStats* bus = run.link().can_bus_stats()) {
     const double span_s = run.virtual_time_s();
@@ -228,9 +243,15 @@ void print_linked(const nlohmann::json& j) {
                              j["link_totals"]["messages_lost"].get<uint64_t>(),
                              j["impairments"].get<std::string>());
   }
-  std::cout << fmt::format(
-      "  bits/meas.     {:.2f} (every bit of the message; the paper's accounting: {:.2f})\n",
-      j["bits_per_measurement"].get<double>(), j["paper_bits_per_measurement"].get<double>());
+  std::cout << fmt::format("  bits/meas.     {:.2f} (every bit of the messages{})\n",
+                           j["bits_per_measurement"].get<double>(),
+                           j.contains("paper_bits_per_measurement")
+                               ? fmt::format("; the paper's accounting: {:.2f}",
+                                             j["paper_bits_per_measurement"].get<double>())
+                           : j.contains("points_sent_per_scan_mean")
+                               ? fmt::format(" / points used; {:.1f} points sent per scan",
+                                             j["points_sent_per_scan_mean"].get<double>())
+                               : std::string());
   std::cout << fmt::format(
       "  time/scan      co-processor {:.2f} ms, host {:.2f} ms (encode {:.3f}, decode {:.3f}), "
       "link {:.2f} ms\n",

@@ -256,6 +256,7 @@ void LinkedRun::collect_reports(double done_s) {
     scan.matches = r.matches;
     scan.in_range = r.in_range;
     scan.measurements = r.measurements;
+    if (!is_split(config_.mode)) scan.points_sent = r.measurements;  // the points in SCAN_DATA
     scan.groups = r.groups;
     scan.message_bytes = r.message_bytes;
     scan.encode_ms = r.times.encode_ms;

@@ -76,7 +76,9 @@ struct LinkedScan {
   std::string abandoned;
   common::StampedPose pose;
   std::size_t points_in = 0, points_preprocessed = 0, points_downsampled = 0;
-  std::size_t matches = 0, in_range = 0, measurements = 0, groups = 0;
+  /// measurements: split, those sent; scan modes, the points the host's estimator used (the
+  /// paper's Table II avg. num), of the points_sent in SCAN_DATA (0 in the split).
+  std::size_t matches = 0, in_range = 0, measurements = 0, groups = 0, points_sent = 0;
   std::size_t message_bytes = 0;  ///< the MEASUREMENTS or SCAN_DATA message
   uint64_t wire_bits = 0;         ///< that message on the wire (framing included)
   uint64_t frames = 0;            ///< link frames of that message

@@ -33,7 +33,8 @@ enum class MessageType : uint8_t {
 
 std::string_view to_string(MessageType type);
 
-/// What the rQ bucket key quantizes (see lio-core.md "What the QLIO authors' fork actually does").
+/// What the rQ bucket key quantizes: the paper's text quantizes the residual vector, the authors'
+/// code the plane's normal (docs/qlio.md, "Quantization (paper Sec. IV-A) and the rQ vector").
 enum class RqMode : uint8_t {
   kNormal = 0,  ///< the plane's unit normal (canonical sign); signed residual z (authors' code)
   kResidualVector = 1,  ///< n = z u (paper text); z = |n| >= 0 and the direction comes from n^q
@@ -178,7 +179,7 @@ struct Heartbeat {
 enum class ScanCodec : uint8_t {
   kFloat32 = 0,     ///< x, y, z, t as float32 per point (central float baseline)
   kInt8MinMax = 1,  ///< per-axis min-max INT8 (paper's Mid-INT(8))
-  kDraco = 2,       ///< Draco point-cloud compression, 8-bit positions (paper's OS-draco(8))
+  kDraco = 2,  ///< Draco point-cloud compression, b-bit positions (default 8: paper's OS-draco(8))
 };
 
 std::string_view to_string(ScanCodec codec);

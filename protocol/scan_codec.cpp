@@ -24,8 +24,9 @@ constexpr size_t kInt8PointBytes = 4;
 constexpr double kInt8MaxCode = 255.0;
 constexpr int kMaxDracoBits = 30;
 constexpr int kMaxDracoSpeed = 10;
-// Draco 2.2 bitstream header: "DRACO", u8 major, u8 minor, u8 encoder type (0 = point cloud),
-// u8 method, u16 flags (0x8000 = metadata), then (point clouds, no metadata) i32 num_points.
+// Draco bitstream header (versions 2.2 and 2.3, point clouds): "DRACO", u8 major, u8 minor, u8
+// encoder type (0 = point cloud), u8 method, u16 flags (0x8000 = metadata), then (point clouds, no
+// metadata) i32 num_points.
 constexpr std::string_view kDracoMagic = "DRACO";
 constexpr size_t kDracoEncoderTypeOffset = 7;
 constexpr size_t kDracoFlagsOffset = 9;
@@ -292,6 +293,10 @@ ScanDecodeResult decode_draco_cloud(std::span<const uint8_t> bytes) {
   auto decoded = decoder.DecodePointCloudFromBuffer(&buffer);
   if (!decoded.ok()) {
     return fail(std::string("draco scan: ") + decoded.status().error_msg());
+  }
+  if (buffer.remaining_size() != 0) {  // Draco stops at its cloud's end; the message must too
+    return fail("draco scan: " + std::to_string(buffer.remaining_size()) +
+                " bytes after the Draco buffer");
   }
   const std::unique_ptr<draco::PointCloud> cloud = std::move(decoded).value();
   if (!cloud) return fail("draco scan: no point cloud");

@@ -47,7 +47,8 @@ struct ScanCodecConfig {
 ///   draco_quantization_bits over the scan's bounding cube: |error| <= cube side / (2 (2^b - 1))
 ///   per axis) and one GENERIC f32 attribute for t (quantized to draco_time_quantization_bits
 ///   over the scan's time span, or raw when 0). Draco picks the method: its kd-tree encoder for
-///   speed < 10, its sequential encoder at 10 (on a time-sorted ~36k-point OS1-128 sweep at 8 bits
+///   speed < 10 when every attribute is quantized (raw time: sequential at any speed), its
+///   sequential encoder at 10 (on a time-sorted ~36k-point OS1-128 sweep at 8 bits
 ///   the sequential one was both smaller and faster, bench/scan_codec_bench.cpp). The decoded
 ///   point order need not match the encoded one (kd-tree reorders); each point keeps its time, but
 ///   callers must not rely on the order. At most kMaxScanPoints; the decoder checks n against the

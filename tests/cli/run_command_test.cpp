@@ -116,6 +116,23 @@ TEST(RunCommand, BadInputsExitWithTwoAndSayWhy) {
     EXPECT_NE(bad.code, 0) << n.says;
     EXPECT_NE(bad.err.find(n.says), std::string::npos) << bad.err;
   }
+  // A flag the run would drop without a word is refused by name.
+  expect_input_error({"--mode", "int8", "--lz", "1", "--max-bytes", "900"}, out,
+                     "--lz, --max-bytes: for the split modes (qlio, rqrs) only, not --mode int8");
+  expect_input_error({"--impair", "loss=0.5"}, out,
+                     "--impair: only over a --link (--mode central without one runs in-process)");
+  expect_input_error({"--mode", "qlio", "--link", ""}, out, "--link is empty");
+  expect_input_error({"--source", "sim:day02", "--limit", "3"}, out,
+                     "--limit bounds a bag: source; a sim: source takes --duration");
+  expect_input_error({"--source", "bag:x.bag", "--duration", "3", "--no-noise"}, out,
+                     "--duration, --no-noise: for a sim: source only, not a bag");
+  for (const std::vector<std::string>& words :
+       {std::vector<std::string>{"frobnicate"}, std::vector<std::string>{"capture", "analyse"}}) {
+    const CliRun r = run_qlio(words);
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("unknown command '" + words.back() + "' (commands: "), std::string::npos)
+        << r.err;
+  }
   const CliRun run = run_qlio({"run", "--mode", "split", "--out", out});
   EXPECT_NE(run.code, 0);
   EXPECT_NE(run.err.find("split"), std::string::npos) << run.err;

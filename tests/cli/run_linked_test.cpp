@@ -86,11 +86,13 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
             static_cast<std::ptrdiff_t>(csv.rows.size()));
   EXPECT_EQ(summary["scans_abandoned"].get<int64_t>(), 0);
   EXPECT_EQ(summary["scans_timed_out"].get<int64_t>(), 0);
-  double bytes = 0, meas = 0, bytes_max = 0;
+  double bytes = 0, meas = 0, bytes_max = 0, all_bytes = 0;
   std::size_t fused = 0, measured = 0;
   for (std::size_t i = 0; i < csv.rows.size(); ++i) {
     if (csv.at(i, "fused") == 0) continue;
     ++fused;
+    all_bytes += csv.at(i, "message_bytes");
+    EXPECT_EQ(csv.at(i, "points_sent"), 0.0) << "the split sends no points";
     if (csv.at(i, "measurements") == 0) continue;
     ++measured;
     bytes += csv.at(i, "message_bytes");
@@ -111,8 +113,11 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
   EXPECT_EQ(summary["bytes_per_scan_max"].get<double>(), bytes_max);
   EXPECT_GE(summary["bytes_per_scan_max"].get<double>(),
             summary["bytes_per_scan_mean"].get<double>());
+  // Bits per measurement charge every MEASUREMENTS message, the first scan's empty one too.
   const double bits = summary["bits_per_measurement"].get<double>();
-  EXPECT_NEAR(bits, 8.0 * bytes / meas, 1e-9);
+  EXPECT_GT(all_bytes, bytes);
+  EXPECT_NEAR(bits, 8.0 * all_bytes / meas, 1e-9);
+  EXPECT_FALSE(summary.contains("points_sent_per_scan_mean"));
   EXPECT_GT(summary["paper_bits_per_measurement"].get<double>(), 0.0);
   EXPECT_LT(summary["paper_bits_per_measurement"].get<double>(), bits);
   // l_z + 3 l_p = 38 bits per member is a floor of the honest count with the default quantizer.
@@ -129,6 +134,40 @@ TEST(RunLinked, QlioOverCanFdSummarizesWhatCrossedTheLink) {
   EXPECT_GT(summary["accuracy"]["path_length_m"].get<double>(), 5.0);
   EXPECT_LT(summary["accuracy"]["ate_trans_percent_of_path"].get<double>(), 2.0);
   EXPECT_GE(summary["link_totals"]["message_bytes"].get<double>(), bytes);
+}
+
+// A compressed-scan mode sends points: its summary gives the points sent per scan (those in
+// SCAN_DATA) next to the measurements (the points the host's estimator used), and no paper's
+// count, which is of quantized residual codes.
+TEST(RunLinked, ScanModesCountThePointsSentAndThoseUsed) {
+  TempDir dir;
+  const auto out = dir.path() / "int8";
+  const CliRun run =
+      run_qlio({"run", "--mode", "int8", "--link", "spi:10M", "--source", "sim:day02", "--profile",
+                "mcd-livox", "--duration", "2", "--out", out.string(), "--quiet"});
+  ASSERT_EQ(run.code, 0) << run.err;
+  EXPECT_NE(run.out.find(" / points used; "), std::string::npos) << run.out;
+  EXPECT_EQ(run.out.find("paper's accounting"), std::string::npos) << run.out;
+  const auto summary = read_json(out / "summary.json");
+  EXPECT_FALSE(summary.contains("paper_bits_per_measurement"));
+  const Csv csv = read_csv(out / "scans.csv");
+  double sent = 0, used = 0, bytes = 0, n = 0;
+  for (std::size_t i = 0; i < csv.rows.size(); ++i) {
+    if (csv.at(i, "fused") == 0) continue;
+    ++n;
+    sent += csv.at(i, "points_sent");
+    used += csv.at(i, "measurements");
+    bytes += csv.at(i, "message_bytes");
+    EXPECT_LE(csv.at(i, "measurements"), csv.at(i, "points_sent")) << "row " << i;
+    // INT8: 36 + 4 n bytes of payload (protocol/scan_codec.hpp), after the message header.
+    EXPECT_GT(csv.at(i, "message_bytes"), 36 + 4 * csv.at(i, "points_sent")) << "row " << i;
+  }
+  ASSERT_GT(n, 10);
+  EXPECT_GT(used, 0.0);
+  EXPECT_LT(used, sent) << "not every point sent finds a plane";
+  EXPECT_NEAR(summary["points_sent_per_scan_mean"].get<double>(), sent / n, 1e-9);
+  EXPECT_NEAR(summary["measurements_per_scan_mean"].get<double>(), used / n, 1e-9);
+  EXPECT_NEAR(summary["bits_per_measurement"].get<double>(), 8 * bytes / used, 1e-9);
 }
 
 // The quantizer is the profile's unless a flag says otherwise: what crossed the link is counted

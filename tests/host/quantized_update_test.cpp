@@ -136,8 +136,9 @@ StateMatrix reanchored(const StateMatrix& P, const StateVector& step) {
 }
 
 // One scalar measurement, H only on position (p_body = 0: linear in the state), Gaussian prior:
-// the single QMAP pass is the exact truncated-Gaussian posterior of lio-core.md, with E and V
-// from numerical integration: x+ = x + P H'^T S^-1 E, P+ = P - P H'^T S^-1 (1 - V/S) H' P, H' = -H.
+// the single QMAP pass is the exact posterior of a Gaussian prior under an interval measurement
+// (the truncated Gaussian), with its mean E and variance V from numerical integration: x+ = x + P
+// H'^T S^-1 E, P+ = P - P H'^T S^-1 (1 - V/S) H' P, H' = -H.
 TEST(QuantizedUpdate, ScalarQmapEqualsClosedFormTruncatedGaussianPosterior) {
   const Belief prior = random_prior(7);
   QuantizedUpdateConfig config;

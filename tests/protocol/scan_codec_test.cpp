@@ -329,6 +329,21 @@ TEST(ScanCodecAll, EveryTruncationIsRejected) {
   }
 }
 
+TEST(ScanCodecAll, AppendedBytesAreRejected) {
+  for (ScanCodec codec : kCodecs) {
+    for (const size_t n : {0, 1, 12, 300}) {
+      std::vector<uint8_t> bytes = encode_scan(random_cloud(n, 9), config_for(codec));
+      ASSERT_TRUE(decode_scan(bytes, codec).ok()) << to_string(codec) << " n " << n;
+      for (int extra = 1; extra <= 3; ++extra) {
+        bytes.push_back(0);
+        const ScanDecodeResult r = decode_scan(bytes, codec);
+        EXPECT_FALSE(r.ok()) << to_string(codec) << " n " << n << " + " << extra << " bytes";
+        EXPECT_TRUE(r.points.empty());
+      }
+    }
+  }
+}
+
 TEST(ScanCodecAll, GarbageAndCorruptionNeverCrash) {
   std::mt19937 rng(8);
   std::uniform_int_distribution<int> byte(0, 255);
