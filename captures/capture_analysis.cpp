@@ -271,6 +271,15 @@ class Analyzer {
             fmt::format("frame {}: invalid CAN frame (id 0x{:X}, len {})", i, frame.id, frame.len));
         continue;
       }
+      if (frame.fd && config_.link.kind == sim_link::LinkKind::kCan) {
+        // Timed and decoded all the same, but the link spec is likely wrong.
+        if (result_.problems.frames_fd_on_classic++ == 0) {
+          note(
+              fmt::format("frame {}: a CAN FD frame, but the link is {} (classic CAN): give "
+                          "--link canfd:ARB/DATA",
+                          i, sim_link::to_string(config_.link)));
+        }
+      }
       const auto [bits, busy_s] = can_bits(frame);
       const std::size_t index = add_frame(record.t_ns, busy_s, bits, frame.len);
       ++totals.frames;
@@ -640,9 +649,9 @@ TimestampAt default_timestamp_at(sim_link::LinkKind kind) {
 }
 
 uint64_t CaptureProblems::total() const {
-  return frames_other_id + frames_malformed + frames_unexpected + frames_crc_mismatch +
-         frames_lost + packets_malformed + packets_other_link + messages_incomplete +
-         messages_oversize + messages_undecodable;
+  return frames_other_id + frames_fd_on_classic + frames_malformed + frames_unexpected +
+         frames_crc_mismatch + frames_lost + packets_malformed + packets_other_link +
+         messages_incomplete + messages_oversize + messages_undecodable;
 }
 
 CaptureAnalysis analyze(const CaptureInput& input, const AnalysisConfig& config) {

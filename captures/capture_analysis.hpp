@@ -175,6 +175,7 @@ struct UtilizationBin {
 /// What could not be attributed or decoded: counted, never fatal.
 struct CaptureProblems {
   uint64_t frames_other_id = 0;       ///< CAN frames on ids other than the two ISO-TP ids
+  uint64_t frames_fd_on_classic = 0;  ///< CAN FD frames in a capture analysed as classic CAN
   uint64_t frames_malformed = 0;      ///< bad PCI, impossible lengths, bad SPI segments
   uint64_t frames_unexpected = 0;     ///< CF without FF, wrong sequence number, stray FC
   uint64_t frames_crc_mismatch = 0;   ///< UART frames / SPI segments whose CRC-32C failed

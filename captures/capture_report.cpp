@@ -74,6 +74,7 @@ nlohmann::json totals_json(const CaptureTotals& t) {
 nlohmann::json problems_json(const CaptureProblems& p) {
   return {{"total", p.total()},
           {"frames_other_id", p.frames_other_id},
+          {"frames_fd_on_classic", p.frames_fd_on_classic},
           {"frames_malformed", p.frames_malformed},
           {"frames_unexpected", p.frames_unexpected},
           {"frames_crc_mismatch", p.frames_crc_mismatch},
@@ -228,11 +229,11 @@ std::string format_summary(const CaptureAnalysis& a) {
   out += fmt::format("  problems           {}", p.total());
   if (p.total() > 0) {
     out += fmt::format(
-        " (other ids {}, malformed {}, unexpected {}, CRC {}, lost {}, bad packets {}, "
-        "incomplete {}, oversize {}, undecodable {})",
-        p.frames_other_id, p.frames_malformed, p.frames_unexpected, p.frames_crc_mismatch,
-        p.frames_lost, p.packets_malformed + p.packets_other_link, p.messages_incomplete,
-        p.messages_oversize, p.messages_undecodable);
+        " (other ids {}, FD on classic CAN {}, malformed {}, unexpected {}, CRC {}, lost {}, bad "
+        "packets {}, incomplete {}, oversize {}, undecodable {})",
+        p.frames_other_id, p.frames_fd_on_classic, p.frames_malformed, p.frames_unexpected,
+        p.frames_crc_mismatch, p.frames_lost, p.packets_malformed + p.packets_other_link,
+        p.messages_incomplete, p.messages_oversize, p.messages_undecodable);
   }
   out += "\n";
   for (const std::string& n : p.notes) out += "    " + n + "\n";

@@ -39,13 +39,14 @@ std::string capture_link_spec(const fs::path& capture, const std::string& spec) 
 }
 
 captures::CaptureAnalysis analyze_capture_file(const fs::path& capture, const std::string& spec,
-                                               const captures::AnalysisConfig& base) {
+                                               const captures::AnalysisConfig& base,
+                                               std::string_view link_option) {
   const std::string link_spec = capture_link_spec(capture, spec);
   captures::AnalysisConfig config = base;
   try {
     config.link = sim_link::parse_link_spec(link_spec);
   } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("--link: {}", e.what()));
+    throw common::InputError(fmt::format("{}: {}", link_option, e.what()));
   }
   try {
     const captures::CaptureInput input = captures::read_capture(capture.string());
@@ -69,21 +70,36 @@ struct CompareOptions {
   bool json = false;
 };
 
+/// A capture that gave no QLIO message at all is an error (after its summary is printed): the
+/// link spec is wrong, or it is not a capture of this protocol.
+void require_messages(const captures::CaptureAnalysis& a, const std::string& file) {
+  if (a.totals.messages > 0) return;
+  throw common::InputError(
+      a.totals.frames == 0
+          ? fmt::format("{}: no frames of a {} link in the capture", file, a.link)
+          : fmt::format("{}: no QLIO message decoded from its {} frames ({} problems): is the "
+                        "link {} right?",
+                        file, a.totals.frames, a.problems.total(), a.link));
+}
+
 void run_analyze(const AnalyzeOptions& o) {
   const captures::CaptureAnalysis analysis = analyze_capture_file(o.file, o.link);
   if (!o.csv.empty()) open_output(o.csv) << captures::format_scan_csv(analysis);
   if (!o.plots.empty()) write_capture_plots(analysis, o.plots);
   if (o.json) {
     std::cout << captures::to_json(analysis).dump(2) << "\n";
-    return;
+  } else {
+    std::cout << captures::format_summary(analysis);
+    if (o.scans) std::cout << "\n" << captures::format_scan_table(analysis);
   }
-  std::cout << captures::format_summary(analysis);
-  if (o.scans) std::cout << "\n" << captures::format_scan_table(analysis);
+  require_messages(analysis, o.file);
 }
 
 void run_compare(const CompareOptions& o) {
-  const captures::CaptureAnalysis a = analyze_capture_file(o.a, o.link_a);
-  const captures::CaptureAnalysis b = analyze_capture_file(o.b, o.link_b);
+  const captures::CaptureAnalysis a = analyze_capture_file(o.a, o.link_a, {}, "--link-a");
+  const captures::CaptureAnalysis b = analyze_capture_file(o.b, o.link_b, {}, "--link-b");
+  require_messages(a, o.a);
+  require_messages(b, o.b);
   const captures::CaptureComparison c = captures::compare(a, b);
   if (!o.plots.empty()) {
     render_figures({compare_figure(c, fs::path(o.a).filename().string() + " (" + a.link + ")",

@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <string>
+#include <string_view>
 
 #include "captures/capture_analysis.hpp"
 
@@ -14,9 +15,10 @@ namespace qlio::cli {
 std::string capture_link_spec(const std::filesystem::path& capture, const std::string& spec);
 
 /// Reads and analyses a capture over the link `spec` (see capture_link_spec). Throws
-/// common::InputError naming the file and the problem.
+/// common::InputError naming the file and the problem (a bad spec under `link_option`).
 captures::CaptureAnalysis analyze_capture_file(const std::filesystem::path& capture,
                                                const std::string& spec,
-                                               const captures::AnalysisConfig& base = {});
+                                               const captures::AnalysisConfig& base = {},
+                                               std::string_view link_option = "--link");
 
 }  // namespace qlio::cli

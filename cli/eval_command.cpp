@@ -153,6 +153,9 @@ void run_eval(const EvalOptions& options) {
   require_enough_matches(gt, est, options, config);
   const dataset::TrajectoryMetrics metrics = dataset::evaluate_trajectory(gt, est, config);
   warn_if_no_rpe_pairs(metrics);
+  if (const std::string w = dataset::alignment_warning(metrics); !w.empty()) {
+    std::cerr << "qlio eval: warning: " << w << "\n";
+  }
   if (options.json) {
     std::cout << to_json(options, metrics).dump(2) << std::endl;
   } else {

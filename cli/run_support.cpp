@@ -107,17 +107,20 @@ std::optional<common::Trajectory> load_ground_truth(const RunOptions& o, const I
 nlohmann::json accuracy_json(const common::Trajectory& gt, const common::Trajectory& est) {
   dataset::MetricsConfig config;
   const auto m = dataset::evaluate_trajectory(gt, est, config);
-  return {{"poses_matched", m.poses_matched},
-          {"path_length_m", m.path_length_m},
-          {"ate_trans_rmse_m", m.ate_trans_m.rmse},
-          {"ate_trans_max_m", m.ate_trans_m.max},
-          {"ate_trans_percent_of_path",
-           m.path_length_m > 0 ? 100.0 * m.ate_trans_m.rmse / m.path_length_m : 0.0},
-          {"ate_rot_rmse_deg", m.ate_rot_deg.rmse},
-          {"ate_rot_max_deg", m.ate_rot_deg.max},
-          {"rpe_trans_rmse_m", m.rpe_trans_m.rmse},
-          {"rpe_rot_rmse_deg", m.rpe_rot_deg.rmse},
-          {"rpe_delta_m", m.rpe_delta}};
+  nlohmann::json j = {{"poses_matched", m.poses_matched},
+                      {"path_length_m", m.path_length_m},
+                      {"ate_trans_rmse_m", m.ate_trans_m.rmse},
+                      {"ate_trans_max_m", m.ate_trans_m.max},
+                      {"ate_trans_percent_of_path",
+                       m.path_length_m > 0 ? 100.0 * m.ate_trans_m.rmse / m.path_length_m : 0.0},
+                      {"ate_rot_rmse_deg", m.ate_rot_deg.rmse},
+                      {"ate_rot_max_deg", m.ate_rot_deg.max},
+                      {"rpe_trans_rmse_m", m.rpe_trans_m.rmse},
+                      {"rpe_rot_rmse_deg", m.rpe_rot_deg.rmse},
+                      {"rpe_delta_m", m.rpe_delta},
+                      {"alignment_spread_m", m.alignment_spread_m}};
+  if (const std::string w = dataset::alignment_warning(m); !w.empty()) j["warning"] = w;
+  return j;
 }
 
 nlohmann::json final_state_json(const host::NavState& x) {
@@ -233,6 +236,9 @@ void add_accuracy(nlohmann::json& summary, const std::optional<common::Trajector
 void print_accuracy(const nlohmann::json& j) {
   if (!j.contains("accuracy")) return;
   const auto& a = j["accuracy"];
+  if (const std::string w = a.value("warning", std::string()); !w.empty()) {
+    std::cerr << "qlio run: warning: " << w << "\n";
+  }
   std::cout << fmt::format(
       "  ATE            {:.3f} m ({:.3f}% of {:.1f} m), {:.3f} deg  [RPE {:.3f} m / {:.3f} deg "
       "per {} m]\n",

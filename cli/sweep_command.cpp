@@ -20,6 +20,7 @@
 #include "cli/commands.hpp"
 #include "cli/option_checks.hpp"
 #include "cli/process.hpp"
+#include "cli/run_support.hpp"
 #include "common/error.hpp"
 #include "dataset/sim_trajectory.hpp"
 #include "sim_link/link_config.hpp"
@@ -188,6 +189,7 @@ std::filesystem::path summary_path(const SweepOptions& o, const Job& job) {
 void make_bags(const SweepOptions& o, const std::vector<Job>& jobs) {
   const std::string binary = o.qlio_binary.empty() ? this_executable() : o.qlio_binary;
   std::set<std::pair<std::string, std::string>> done;
+  make_output_dir((std::filesystem::path(o.out_dir) / "bags").string());  // names a bad --out
   for (const auto& job : jobs) {
     if (!done.insert({job.sensor, job.sequence}).second) continue;
     const auto dir = bag_dir(o, job.sensor, job.sequence);
@@ -529,7 +531,7 @@ void sweep(const SweepOptions& o) {
     }
     return;
   }
-  std::filesystem::create_directories(std::filesystem::path(o.out_dir) / "runs");
+  make_output_dir((std::filesystem::path(o.out_dir) / "runs").string());
   if (!o.collect_only) run_jobs(o, jobs);
   collect(o, jobs);
   require_summaries(o, jobs);

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -322,6 +323,29 @@ double path_length_m(const common::Trajectory& trajectory) {
   return length_m;
 }
 
+double spread_off_line_m(const common::Trajectory& trajectory, std::size_t count) {
+  const std::size_t n = count == 0 ? trajectory.size() : std::min(count, trajectory.size());
+  if (n == 0) return 0.0;
+  const Eigen::Matrix3Xd p = positions_m(trajectory, n);
+  const Eigen::Matrix3Xd centered = p.colwise() - p.rowwise().mean();
+  const Eigen::Matrix3d covariance = centered * centered.transpose() / static_cast<double>(n);
+  const Eigen::Vector3d eigenvalues =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(covariance, Eigen::EigenvaluesOnly)
+          .eigenvalues();  // ascending
+  return std::sqrt(std::max(0.0, eigenvalues(0) + eigenvalues(1)));
+}
+
+std::string alignment_warning(const TrajectoryMetrics& m) {
+  constexpr double kMinSpreadPerAte = 10.0;  // roll about the line good to ~ ATE / spread rad
+  if (m.alignment == Alignment::kNone || !std::isfinite(m.ate_trans_m.rmse)) return {};
+  if (m.alignment_spread_m >= kMinSpreadPerAte * m.ate_trans_m.rmse) return {};
+  return fmt::format(
+      "the ground truth the alignment used lies within {:.3f} m (RMS) of a line, under 10x the "
+      "translation ATE ({:.3f} m): the alignment's rotation about that line is not determined, so "
+      "the rotation ATE ({:.2f} deg) means little (a longer run, or one that turns)",
+      m.alignment_spread_m, m.ate_trans_m.rmse, m.ate_rot_deg.rmse);
+}
+
 TrajectoryMetrics evaluate_trajectory(const common::Trajectory& gt, const common::Trajectory& est,
                                       const MetricsConfig& config) {
   validate(config);
@@ -340,6 +364,9 @@ TrajectoryMetrics evaluate_trajectory(const common::Trajectory& gt, const common
   fill_ate(matched.gt, est_aligned, metrics);
   fill_rpe(matched.gt, est_aligned, config, metrics);
   metrics.path_length_m = path_length_m(matched.gt);
+  if (config.alignment != Alignment::kNone) {
+    metrics.alignment_spread_m = spread_off_line_m(matched.gt, metrics.poses_aligned);
+  }
   return metrics;
 }
 

@@ -2,6 +2,7 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -139,7 +140,19 @@ struct TrajectoryMetrics {
   ErrorStats rpe_trans_m;      ///< RPE translation part [m]; count is the number of pairs
   ErrorStats rpe_rot_deg;      ///< RPE rotation angle [deg]
   double path_length_m = 0.0;  ///< along the matched ground-truth poses
+  /// RMS distance of the ground-truth positions the alignment used from their best-fit line [m]
+  /// (0 without alignment): the alignment's rotation about that line rests on this spread alone.
+  double alignment_spread_m = 0.0;
 };
+
+/// RMS distance of the first `count` positions (0: all) from their best-fit line [m]: the
+/// square root of the two smaller eigenvalues' sum of the positions' covariance.
+double spread_off_line_m(const common::Trajectory& trajectory, std::size_t count = 0);
+
+/// A warning when the positions the alignment used lie so near a line (alignment_spread_m below
+/// 10 x the translation ATE) that its rotation about the line, and so the rotation ATE, is not
+/// determined (a short, straight run); empty otherwise.
+std::string alignment_warning(const TrajectoryMetrics& m);
 
 /// The whole pipeline: associate, align, ATE, RPE, path length. Throws common::InputError for
 /// a bad config or too few matched poses (see min_matched_poses).

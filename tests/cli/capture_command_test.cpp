@@ -116,5 +116,57 @@ TEST(CaptureCommand, BadFilesAndSpecsAreNamed) {
   EXPECT_NE(run.err.find("holds CAN frames"), std::string::npos) << run.err;
 }
 
+TEST(CaptureCommand, FdFramesOnAClassicLinkAreCountedAndNamed) {
+  TempDir dir;
+  const auto path = dir.file("fd.pcap");
+  const auto frames = write_can_capture(path, true);
+  const auto fd_frames =
+      std::count_if(frames.begin(), frames.end(), [](const auto& f) { return f.frame.fd; });
+  ASSERT_GT(fd_frames, 0);
+  const CliRun run = run_qlio({"capture", "analyze", path.string(), "--link", "can:1M", "--json"});
+  ASSERT_EQ(run.code, 0) << run.err;
+  const auto j = nlohmann::json::parse(run.out);
+  EXPECT_EQ(j["problems"]["frames_fd_on_classic"], fd_frames);
+  const CliRun text = run_qlio({"capture", "analyze", path.string(), "--link", "can:1M"});
+  EXPECT_NE(text.out.find("but the link is can:1M (classic CAN): give --link canfd:ARB/DATA"),
+            std::string::npos)
+      << text.out;
+  const CliRun right =
+      run_qlio({"capture", "analyze", path.string(), "--link", "canfd:1M/5M", "--json"});
+  ASSERT_EQ(right.code, 0) << right.err;
+  EXPECT_EQ(nlohmann::json::parse(right.out)["problems"]["frames_fd_on_classic"], 0);
+}
+
+// Frames of other ECUs only: the summary is printed, and the exit says nothing was decoded.
+TEST(CaptureCommand, ACaptureWithNoQlioMessageIsAnError) {
+  TempDir dir;
+  const auto path = dir.file("others.pcap");
+  {
+    const auto frames =
+        captures::test::can_frames(captures::test::conversation(), false,
+                                   sim_link::parse_link_spec("can:1M"), kT0Ns, 1'000'000);
+    link::CanPcapWriter writer(path.string());
+    for (auto f : frames) {
+      f.frame.id = 0x555;
+      writer.write_ns(f.t_end_ns, f.frame);
+    }
+  }
+  const CliRun run = run_qlio({"capture", "analyze", path.string(), "--link", "can:1M"});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.out.find("capture over can:1M"), std::string::npos) << run.out;
+  EXPECT_NE(run.err.find("no QLIO message decoded from its"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("is the link can:1M right?"), std::string::npos) << run.err;
+}
+
+TEST(CaptureCommand, CompareNamesTheOptionOfABadSpec) {
+  TempDir dir;
+  const auto a = dir.file("a.pcap");
+  write_can_capture(a, false);
+  const CliRun run = run_qlio(
+      {"capture", "compare", a.string(), a.string(), "--link-a", "can:1M", "--link-b", "foo"});
+  EXPECT_EQ(run.code, 2);
+  EXPECT_NE(run.err.find("--link-b: link 'foo'"), std::string::npos) << run.err;
+}
+
 }  // namespace
 }  // namespace qlio::test

@@ -230,7 +230,8 @@ TEST(RunLinked, AScanCycleThatCrowdsTheScanPeriodIsWarnedOf) {
   EXPECT_NE(slow.err.find("ms on can:500k"), std::string::npos) << slow.err;
   for (const std::string fast : {"can:1M", "spi:10M"}) {
     const CliRun r = run(fast);
-    EXPECT_EQ(r.err.find("warning"), std::string::npos) << fast << ": " << r.err;
+    EXPECT_EQ(r.err.find("warning: one scan's messages"), std::string::npos)
+        << fast << ": " << r.err;
   }
 }
 

@@ -295,6 +295,51 @@ common::Trajectory turning_line(std::size_t count, double alpha_rad) {
   return est;
 }
 
+// Points zig-zagging +-d off the x axis are d (RMS) off their best-fit line; a helix of radius r
+// is r off its axis.
+TEST(MetricAlignment, SpreadOffTheLineIsHandComputable) {
+  common::Trajectory zigzag = line(101, 0.5);
+  for (std::size_t k = 0; k < zigzag.size(); ++k) {
+    zigzag[k].T_world_body.translation().y() = (k % 2 == 0 ? 0.03 : -0.03);
+  }
+  // 51 points at +d, 50 at -d: mean y = d / 101, RMS about it d sqrt(1 - 1 / 101^2).
+  EXPECT_NEAR(spread_off_line_m(zigzag), 0.03 * std::sqrt(1.0 - 1.0 / (101.0 * 101.0)), 1e-12);
+  EXPECT_NEAR(spread_off_line_m(line(50, 1.0)), 0.0, 1e-9);
+  common::Trajectory helix = line(4000, 0.01);
+  for (std::size_t k = 0; k < helix.size(); ++k) {
+    const double a = 0.05 * static_cast<double>(k);
+    helix[k].T_world_body.translation().y() = 2.0 * std::cos(a);
+    helix[k].T_world_body.translation().z() = 2.0 * std::sin(a);
+  }
+  EXPECT_NEAR(spread_off_line_m(helix), 2.0, 2e-3);
+  EXPECT_NEAR(spread_off_line_m(helix, 2), 0.0, 1e-9) << "two points are on a line";
+}
+
+// Noise on a straight run: the alignment's roll about the line is fixed by noise alone, and the
+// warning says so; on a curve it is silent.
+TEST(MetricAlignment, WarnsWhenTheRotationAboutAStraightPathIsUndetermined) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  const auto noisy = [&](common::Trajectory t) {
+    for (auto& pose : t)
+      pose.T_world_body.translation() += Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    return t;
+  };
+  MetricsConfig config;
+  config.alignment = Alignment::kSe3;
+  const common::Trajectory straight = line(30, 0.1);
+  const TrajectoryMetrics m = evaluate_trajectory(straight, noisy(straight), config);
+  EXPECT_NEAR(m.alignment_spread_m, 0.0, 1e-9);
+  EXPECT_NE(alignment_warning(m).find("rotation about that line is not determined"),
+            std::string::npos);
+  const common::Trajectory bend = curve(600);
+  const TrajectoryMetrics c = evaluate_trajectory(bend, noisy(bend), config);
+  EXPECT_GT(c.alignment_spread_m, 1.0);
+  EXPECT_EQ(alignment_warning(c), "");
+  config.alignment = Alignment::kNone;
+  EXPECT_EQ(alignment_warning(evaluate_trajectory(straight, noisy(straight), config)), "");
+}
+
 TEST(MetricRpe, ConstantHeadingDriftPerFrameIsHandComputable) {
   const double alpha_rad = 0.01;
   const common::Trajectory gt = line(101, 1.0);
