@@ -15,6 +15,7 @@
 #include <ranges>
 #include <string>
 #include <string_view>
+#include <variant>
 #include <vector>
 
 #include "cli/commands.hpp"
@@ -108,6 +109,7 @@ struct RunResult {
   bool diverged = false;
   std::string error;
   double wall_s = 0.0;
+  std::size_t imu_samples = 0;  ///< read from the source
 };
 
 RunResult run_odometry(Input& input, pipeline::CentralOdometry& odometry, std::ostream& scans_csv,
@@ -133,6 +135,7 @@ RunResult run_odometry(Input& input, pipeline::CentralOdometry& odometry, std::o
       if (!event) break;
       const common::Stamp at = common::available_at(*event);
       if (!first_stamp) first_stamp = at;
+      run.imu_samples += std::holds_alternative<common::ImuSample>(*event) ? 1 : 0;
       consume(odometry.add(*event));
       progress.update(at.sec_since(*first_stamp), static_cast<int64_t>(run.reports.size()));
     }
@@ -205,6 +208,13 @@ void run_central(const RunOptions& o) {
   if (!result.error.empty()) {
     throw common::InputError(fmt::format("{} (stopped after {} scans; outputs in {})", result.error,
                                          result.reports.size(), out.string()));
+  }
+  if (!odometry.estimator().initialized() &&
+      result.imu_samples < static_cast<std::size_t>(profile.central.estimator.init.min_samples)) {
+    throw common::InputError(fmt::format(
+        "the source held {} IMU samples, fewer than the {} the filter starts on (imu.init_samples; "
+        "a longer --limit or bag)",
+        result.imu_samples, profile.central.estimator.init.min_samples));
   }
   if (!odometry.estimator().initialized()) {
     throw common::InputError(fmt::format(

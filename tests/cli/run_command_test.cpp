@@ -154,6 +154,15 @@ TEST(RunCommand, BadGroundTruthFailsBeforeRunning) {
   EXPECT_EQ(run.code, 2);
   EXPECT_NE(run.err.find("none.tum"), std::string::npos) << run.err;
   EXPECT_FALSE(std::filesystem::exists(out / "scans.csv"));
+  // 10 ms of the 400 Hz IMU is 4-5 samples: too few to start on, which is said, not "never
+  // rested".
+  const CliRun short_run =
+      run_qlio({"run", "--source", "bag:" + (sim_dir / "day02.bag").string(), "--profile",
+                "mcd-livox", "--limit", "0.01", "--out", out.string(), "--quiet"});
+  EXPECT_EQ(short_run.code, 2);
+  EXPECT_NE(short_run.err.find("IMU samples, fewer than the 20 the filter starts on"),
+            std::string::npos)
+      << short_run.err;
 }
 
 // Data that never rests (here: a zero turn-rate limit no real gyro meets) cannot start the filter:
