@@ -275,8 +275,8 @@ class Analyzer {
         // Timed and decoded all the same, but the link spec is likely wrong.
         if (result_.problems.frames_fd_on_classic++ == 0) {
           note(
-              fmt::format("frame {}: a CAN FD frame, but the link is {} (classic CAN): give "
-                          "--link canfd:ARB/DATA",
+              fmt::format("frame {}: a CAN FD frame, but the link is {} (classic CAN), not "
+                          "canfd:ARB/DATA",
                           i, sim_link::to_string(config_.link)));
         }
       }

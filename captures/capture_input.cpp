@@ -8,6 +8,7 @@
 #include <charconv>
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <string>
 
 #include "captures/capture_analysis.hpp"
@@ -128,21 +129,15 @@ link::CanFrame parse_candump_frame(std::string_view text) {
 /// Enough to tell the formats apart: a magic number, or a candump line's leading blanks and '('.
 constexpr std::size_t kFormatProbeBytes = 4096;
 
-std::vector<uint8_t> read_file_head(const std::string& path, std::size_t max_bytes) {
+/// The file's bytes, its first max_bytes only when given.
+std::vector<uint8_t> read_file_bytes(
+    const std::string& path, std::size_t max_bytes = std::numeric_limits<std::size_t>::max()) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw link::CaptureError(fmt::format("cannot open '{}'", path));
-  std::vector<uint8_t> bytes(max_bytes);
-  in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(max_bytes));
-  if (in.bad()) throw link::CaptureError(fmt::format("{}: read failed", path));
-  bytes.resize(static_cast<std::size_t>(in.gcount()));
-  return bytes;
-}
-
-std::vector<uint8_t> read_file_bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw link::CaptureError(fmt::format("cannot open '{}'", path));
-  std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)),
-                             std::istreambuf_iterator<char>());
+  std::vector<uint8_t> bytes;
+  for (std::istreambuf_iterator<char> it(in), end; it != end && bytes.size() < max_bytes; ++it) {
+    bytes.push_back(static_cast<uint8_t>(*it));
+  }
   if (in.bad()) throw link::CaptureError(fmt::format("{}: read failed", path));
   return bytes;
 }
@@ -245,7 +240,7 @@ CaptureInput read_capture(const std::string& path) {
   try {
     // From the first bytes alone, so that a file of another kind is named at once, not after
     // reading all of it (a bag of gigabytes, /dev/zero).
-    input.format = detect_capture_format(read_file_head(path, kFormatProbeBytes));
+    input.format = detect_capture_format(read_file_bytes(path, kFormatProbeBytes));
   } catch (const link::CaptureError& e) {
     throw link::CaptureError(fmt::format("{}: {}", path, e.what()));
   }

@@ -181,7 +181,7 @@ void add_eval_command(CLI::App& app) {
       ->check(finite_at_least(0.0))
       ->capture_default_str();
   cmd->add_option("--offset", config.offset_s, "Time offset added to the estimate's stamps [s]")
-      ->check(finite_in(-1e10, 1e10))
+      ->check(finite_number())
       ->capture_default_str();
   cmd->add_option("--rpe-delta", config.rpe_delta, "RPE pair distance, in --rpe-unit")
       ->check(finite_at_least(0.0, /*exclusive=*/true))

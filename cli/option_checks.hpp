@@ -8,6 +8,8 @@
 
 namespace qlio::cli {
 
+/// Any finite number (the range is the consumer's to check and name).
+CLI::Validator finite_number();
 /// A finite number in [lo, hi].
 CLI::Validator finite_in(double lo, double hi);
 /// A finite number >= lo, or > lo when `exclusive`.

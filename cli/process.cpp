@@ -40,6 +40,37 @@ std::string this_executable() {
   return ec ? std::string("qlio") : p.string();
 }
 
+namespace {
+
+/// The last `max_lines` non-empty lines of a text file (at most its last 4 KiB), each indented
+/// two spaces and joined by "\n"; empty if it cannot be read.
+std::string file_tail(const std::filesystem::path& path, std::size_t max_lines) {
+  constexpr std::streamoff kTailBytes = 4096;
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  if (!in) return {};
+  const std::streamoff size = in.tellg();
+  if (size < 0) return {};
+  const std::streamoff start = size > kTailBytes ? size - kTailBytes : 0;
+  in.seekg(start);
+  std::string text(static_cast<size_t>(size - start), '\0');
+  in.read(text.data(), static_cast<std::streamsize>(text.size()));
+  text.resize(static_cast<size_t>(in.gcount()));
+  std::vector<std::string> lines;
+  bool partial = start > 0;  // the first line read may be the end of a longer one
+  for (const auto part : std::views::split(text, '\n')) {
+    if (std::exchange(partial, false)) continue;
+    std::string line(part.begin(), part.end());
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") != std::string::npos) lines.push_back("  " + line);
+  }
+  const size_t first = lines.size() > max_lines ? lines.size() - max_lines : 0;
+  std::string joined;
+  for (size_t i = first; i < lines.size(); ++i) joined += (i > first ? "\n" : "") + lines[i];
+  return joined;
+}
+
+}  // namespace
+
 ChildProcess::ChildProcess(const std::string& program, const std::vector<std::string>& args,
                            const std::filesystem::path& log_path)
     : name_(std::filesystem::path(program).filename().string()), log_path_(log_path) {
@@ -91,34 +122,12 @@ void ChildProcess::signal(int signal_number) {
 
 bool ChildProcess::running() { return !wait_for(std::chrono::milliseconds(0)).has_value(); }
 
-std::string ChildProcess::see_log() const {
-  const std::string tail = file_tail(log_path_, 3);
-  if (tail.empty()) return fmt::format("(see {})", log_path_.string());
-  return fmt::format("(see {}; its last lines:\n{})", log_path_.string(), tail);
-}
+std::string ChildProcess::see_log() const { return cli::see_log(log_path_, 3); }
 
-std::string file_tail(const std::filesystem::path& path, std::size_t max_lines) {
-  constexpr std::streamoff kTailBytes = 4096;
-  std::ifstream in(path, std::ios::binary | std::ios::ate);
-  if (!in) return {};
-  const std::streamoff size = in.tellg();
-  const std::streamoff start = size > kTailBytes ? size - kTailBytes : 0;
-  in.seekg(start);
-  std::string text(static_cast<size_t>(size - start), '\0');
-  in.read(text.data(), static_cast<std::streamsize>(text.size()));
-  text.resize(static_cast<size_t>(in.gcount()));
-  std::vector<std::string> lines;
-  bool partial = start > 0;  // the first line read may be the end of a longer one
-  for (const auto part : std::views::split(text, '\n')) {
-    if (std::exchange(partial, false)) continue;
-    std::string line(part.begin(), part.end());
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.find_first_not_of(" \t") != std::string::npos) lines.push_back("  " + line);
-  }
-  const size_t first = lines.size() > max_lines ? lines.size() - max_lines : 0;
-  std::string joined;
-  for (size_t i = first; i < lines.size(); ++i) joined += (i > first ? "\n" : "") + lines[i];
-  return joined;
+std::string see_log(const std::filesystem::path& log, std::size_t max_lines) {
+  const std::string tail = file_tail(log, max_lines);
+  if (tail.empty()) return fmt::format("(see {})", log.string());
+  return fmt::format("(see {}; its last lines:\n{})", log.string(), tail);
 }
 
 std::vector<std::filesystem::path> path_directories() {

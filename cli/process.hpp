@@ -36,8 +36,7 @@ class ChildProcess {
   bool running();
   const std::string& name() const { return name_; }
   const std::filesystem::path& log_path() const { return log_path_; }
-  /// "(see LOG)" with the log's last non-empty lines appended, so that the child's own error is
-  /// on the terminal and not only in the log.
+  /// see_log(its log, 3 lines).
   std::string see_log() const;
 
  private:
@@ -47,9 +46,10 @@ class ChildProcess {
   std::optional<int> exit_code_;
 };
 
-/// The last `max_lines` non-empty lines of a text file (at most its last 4 KiB), joined by "\n";
-/// empty if it cannot be read.
-std::string file_tail(const std::filesystem::path& path, std::size_t max_lines);
+/// "(see LOG; its last lines:\n  ...)" with the log's last `max_lines` non-empty lines (read from
+/// its last 4 KiB), or "(see LOG)" when it has none: a child's own error on the terminal, not
+/// only in its log.
+std::string see_log(const std::filesystem::path& log, std::size_t max_lines);
 
 /// The directories of $PATH, in order.
 std::vector<std::filesystem::path> path_directories();

@@ -211,10 +211,12 @@ void run_central(const RunOptions& o) {
   }
   if (!odometry.estimator().initialized() &&
       result.imu_samples < static_cast<std::size_t>(profile.central.estimator.init.min_samples)) {
-    throw common::InputError(fmt::format(
-        "the source held {} IMU samples, fewer than the {} the filter starts on (imu.init_samples; "
-        "a longer --limit or bag)",
-        result.imu_samples, profile.central.estimator.init.min_samples));
+    throw common::InputError(
+        fmt::format("the source held {} IMU samples, fewer than the {} the filter starts on "
+                    "(imu.init_samples): "
+                    "{}",
+                    result.imu_samples, profile.central.estimator.init.min_samples,
+                    input.sim ? "a longer --duration" : "a longer --limit, or a longer bag"));
   }
   if (!odometry.estimator().initialized()) {
     throw common::InputError(fmt::format(
@@ -236,6 +238,11 @@ void run_central(const RunOptions& o) {
   }
 }
 
+/// The options that shape the split alone (quantizer, resampling, the split host's update).
+constexpr std::string_view kSplitOptions =
+    "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps --refine "
+    "--plane-threshold --residual-anchor --motion-samples --prior-spread --dither --max-bytes";
+
 /// The options of `names` (space-separated) given on the command line.
 std::vector<std::string> given_options(const CLI::App& cmd, std::string_view names) {
   std::vector<std::string> given;
@@ -251,12 +258,7 @@ std::vector<std::string> given_options(const CLI::App& cmd, std::string_view nam
 void refuse_what_the_run_ignores(const CLI::App& cmd, const RunOptions& o) {
   std::vector<std::string> problems;
   const bool scan_mode = o.mode == "central" || o.mode == "int8" || o.mode == "draco";
-  if (const auto g = given_options(
-          cmd,
-          "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps "
-          "--refine --plane-threshold --residual-anchor --motion-samples --prior-spread --dither "
-          "--max-bytes");
-      scan_mode && !g.empty()) {
+  if (const auto g = given_options(cmd, kSplitOptions); scan_mode && !g.empty()) {
     problems.push_back(fmt::format("{}: for the split modes (qlio, rqrs) only, not --mode {}",
                                    fmt::join(g, ", "), o.mode));
   }
@@ -285,11 +287,11 @@ void refuse_what_the_run_ignores(const CLI::App& cmd, const RunOptions& o) {
 /// shapes a sim: source) would be dropped without a word. It is refused instead, naming the way.
 void refuse_what_hil_ignores(const CLI::App& cmd) {
   // The flags that shape the run in-process; --hil passes none of them on.
-  const std::vector<std::string> given = given_options(
-      cmd,
-      "--lp --ln --lz --rthr --gate --rq-mode --no-resample --estimator --newton-steps --refine "
-      "--plane-threshold --residual-anchor --motion-samples --prior-spread --dither --max-bytes "
-      "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise");
+  std::vector<std::string> given = given_options(cmd, kSplitOptions);
+  for (auto& name : given_options(
+           cmd, "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise")) {
+    given.push_back(std::move(name));
+  }
   if (cmd.count("--mode") > 0) {
     const auto mode = cmd.get_option("--mode")->as<std::string>();
     if (mode != "qlio" && mode != "rqrs") {

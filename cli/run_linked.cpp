@@ -64,9 +64,8 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
 
 constexpr const char* kLinkedCsvHeader =
     "stamp_s,scan_id,fused,points_in,points_preprocessed,points_downsampled,matches,in_range,"
-    "measurements,points_sent,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,host_"
-    "ms,"
-    "encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms,abandoned\n";
+    "measurements,points_sent,groups,message_bytes,wire_bits,frames,iterations,coprocessor_ms,"
+    "host_ms,encode_ms,decode_ms,update_ms,link_ms,latency_ms,cycle_ms,abandoned\n";
 
 void write_row(std::ostream& out, const pipeline::LinkedScan& s) {
   out << fmt::format(
@@ -108,22 +107,20 @@ nlohmann::json linked_summary(const RunOptions& o, const Input& input,
   // The per-scan figures are over the scans that carried measurements (the split's first scan
   // only starts the map); the per-measurement ones charge every message of every fused scan,
   // that first one's included.
-  std::vector<pipeline::LinkedScan> fused, measured;
+  std::vector<pipeline::LinkedScan> measured;
+  double total_bytes = 0, total_wire = 0;
   for (const auto& s : result.scans) {
     if (!s.fused) continue;
-    fused.push_back(s);
+    total_bytes += static_cast<double>(s.message_bytes);
+    total_wire += static_cast<double>(s.wire_bits);
     if (s.measurements > 0 || !split) measured.push_back(s);
   }
   const auto bytes = column(measured, &pipeline::LinkedScan::message_bytes);
   const auto meas = column(measured, &pipeline::LinkedScan::measurements);
   const auto groups = column(measured, &pipeline::LinkedScan::groups);
   const auto wire = column(measured, &pipeline::LinkedScan::wire_bits);
-  const auto all_bytes = column(fused, &pipeline::LinkedScan::message_bytes);
-  const auto all_wire = column(fused, &pipeline::LinkedScan::wire_bits);
   const double total_meas = std::accumulate(meas.begin(), meas.end(), 0.0);
-  const double total_bytes = std::accumulate(all_bytes.begin(), all_bytes.end(), 0.0);
   const double total_groups = std::accumulate(groups.begin(), groups.end(), 0.0);
-  const double total_wire = std::accumulate(all_wire.begin(), all_wire.end(), 0.0);
   const auto& q = run.config().quantizer;
   nlohmann::json j = {
       {"mode", o.mode},

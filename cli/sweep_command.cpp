@@ -205,10 +205,8 @@ void make_bags(const SweepOptions& o, const std::vector<Job>& jobs) {
         " > " + shell_quote((dir / "sim.json").string()) + " 2> " +
         shell_quote((dir / "sim.log").string());
     if (std::system(cmd.c_str()) != 0) {
-      const std::string tail = file_tail(dir / "sim.log", 3);
-      throw common::InputError(
-          fmt::format("simulating {} {} with {} failed (see {}{}{})", job.sensor, job.sequence,
-                      binary, (dir / "sim.log").string(), tail.empty() ? "" : ":\n", tail));
+      throw common::InputError(fmt::format("simulating {} {} with {} failed {}", job.sensor,
+                                           job.sequence, binary, see_log(dir / "sim.log", 3)));
     }
     std::ofstream(marker) << "ok\n";
   }
@@ -494,12 +492,10 @@ void require_summaries(const SweepOptions& o, const std::vector<Job>& jobs) {
         jobs.size(), runs.string()));
   }
   if (missing.empty()) return;
-  const auto log = runs / missing.front()->key() / "stderr.txt";
-  const std::string tail = file_tail(log, 2);
   throw common::InputError(
-      fmt::format("{} of {} runs failed without a summary.json (X in the "
-                  "tables); the first, {}{}{}",
-                  missing.size(), jobs.size(), log.string(), tail.empty() ? "" : ":\n", tail));
+      fmt::format("{} of {} runs failed without a summary.json (X in the tables); the first, {} {}",
+                  missing.size(), jobs.size(), missing.front()->key(),
+                  see_log(runs / missing.front()->key() / "stderr.txt", 2)));
 }
 
 void sweep(const SweepOptions& o) {
@@ -512,8 +508,17 @@ void sweep(const SweepOptions& o) {
   }
   // Emitted jobs may run on other hosts, where the binary's path is theirs.
   const bool runs_here = !o.collect_only && (o.bags || !o.emit_jobs);
-  if (runs_here && !o.qlio_binary.empty() && ::access(o.qlio_binary.c_str(), X_OK) != 0) {
-    throw common::InputError(fmt::format("--qlio {}: not an executable file", o.qlio_binary));
+  if (runs_here && !o.qlio_binary.empty()) {
+    // std::system looks a bare name up on PATH, as find_on_path does.
+    const auto found = o.qlio_binary.find('/') == std::string::npos
+                           ? find_on_path(o.qlio_binary)
+                           : std::optional<std::string>(o.qlio_binary);
+    std::error_code ec;
+    if (!found || !std::filesystem::is_regular_file(*found, ec) ||
+        ::access(found->c_str(), X_OK) != 0) {
+      throw common::InputError(fmt::format("--qlio {}: not an executable file{}", o.qlio_binary,
+                                           found ? "" : " on PATH"));
+    }
   }
   try {
     sim_link::validate(sim_link::parse_link_spec(o.link));

@@ -144,7 +144,8 @@ void BagSource::Impl::add_stream(const std::string& path, const rosbag::Bag& bag
   s.end = s.view->getEndTime();
   for (const auto& other : streams) {
     // Bags split in time are merged; the same data twice would be read twice.
-    if (other.topic == s.topic && other.begin < s.end && s.begin < other.end) {
+    const bool same_span = other.begin == s.begin && other.end == s.end;  // one instant too
+    if (other.topic == s.topic && (same_span || (other.begin < s.end && s.begin < other.end))) {
       throw InputError(
           fmt::format("bags {} and {} both hold topic {} over the same time ({:.3f}-{:.3f} s and "
                       "{:.3f}-{:.3f} s): give each recording once",

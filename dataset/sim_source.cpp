@@ -38,7 +38,7 @@ void validate(const SimConfig& c) {
   if (cols != 512 && cols != 1024 && cols != 2048) {
     throw common::InputError("sim: Ouster columns must be 512, 1024 or 2048, got " +
                              std::to_string(cols) +
-                             " (from --columns, else the profile's dataset.ouster_columns)");
+                             " (the profile's dataset.ouster_columns, unless --columns)");
   }
   if (c.ouster.rate_hz != 10.0 && c.ouster.rate_hz != 20.0) {
     throw common::InputError("sim: Ouster rate must be 10 or 20 Hz");

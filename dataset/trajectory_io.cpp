@@ -96,15 +96,15 @@ class DataLineReader {
   /// instead of read into memory whole.
   bool read_line() {
     line_.clear();
-    std::streambuf* buf = in_.rdbuf();
-    for (auto c = buf->sbumpc(); c != std::char_traits<char>::eof(); c = buf->sbumpc()) {
+    for (char c = 0; in_.get(c);) {
       if (c == '\n') return true;
       if (line_.size() == kMaxLineBytes) {
         ++line_number_;
         fail(fmt::format("line longer than {} bytes: not a trajectory file", kMaxLineBytes));
       }
-      line_.push_back(static_cast<char>(c));
+      line_.push_back(c);
     }
+    if (in_.bad()) fail("read error");
     return !line_.empty();
   }
 

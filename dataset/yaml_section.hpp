@@ -75,7 +75,7 @@ class YamlSection {
   /// The document's own sections: "SOURCE: unknown top-level section 'x' (valid: ...)".
   void reject_unknown_top_level(const YAML::Node& root, const std::set<std::string>& known) const {
     for (const auto& entry : root) {
-      const auto key = entry.first.as<std::string>();
+      const std::string key = entry.first.IsScalar() ? entry.first.Scalar() : "(complex key)";
       if (known.count(key) != 0) continue;
       throw common::InputError(fmt::format("{}: unknown top-level section '{}' (valid: {})",
                                            source_, key, fmt::join(known, ", ")));

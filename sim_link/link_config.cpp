@@ -16,7 +16,6 @@ constexpr double kMaxRateBps = 1e12;
   throw std::invalid_argument("link '" + std::string(spec) + "': " + what);
 }
 
-// "500k", "1M", "2.5M", "921600" -> bit/s; `name` names the rate in the error messages.
 constexpr const char* kNotARate =
     " is not a number (bit/s, with an optional k or M suffix: 500k, 1M, 2.5M, 921600)";
 
@@ -38,6 +37,7 @@ std::string can_rate_problem(const LinkConfig& config) {
   return {};
 }
 
+// "500k", "1M", "2.5M", "921600" -> bit/s; `name` names the rate in the error messages.
 double parse_rate(std::string_view spec, std::string_view name, std::string_view text) {
   const std::string quoted = std::string(name) + " '" + std::string(text) + "'";
   std::string_view digits = text;

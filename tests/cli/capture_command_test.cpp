@@ -128,7 +128,7 @@ TEST(CaptureCommand, FdFramesOnAClassicLinkAreCountedAndNamed) {
   const auto j = nlohmann::json::parse(run.out);
   EXPECT_EQ(j["problems"]["frames_fd_on_classic"], fd_frames);
   const CliRun text = run_qlio({"capture", "analyze", path.string(), "--link", "can:1M"});
-  EXPECT_NE(text.out.find("but the link is can:1M (classic CAN): give --link canfd:ARB/DATA"),
+  EXPECT_NE(text.out.find("but the link is can:1M (classic CAN), not canfd:ARB/DATA"),
             std::string::npos)
       << text.out;
   const CliRun right =

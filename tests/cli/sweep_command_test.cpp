@@ -291,7 +291,8 @@ TEST(SweepCommand, ARunWithoutASummaryFailsTheSweep) {
   EXPECT_EQ(run.code, 2);
   EXPECT_NE(run.err.find("12 of 12 runs failed without a summary.json"), std::string::npos)
       << run.err;
-  EXPECT_NE(run.err.find("stderr.txt:\n  fake-qlio: error: no"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("stderr.txt; its last lines:\n  fake-qlio: error: no"), std::string::npos)
+      << run.err;
   EXPECT_TRUE(std::filesystem::exists(out / "tables.md"));
 }
 
@@ -308,7 +309,21 @@ TEST(SweepCommand, ABadLinkOrBinaryIsNamedBeforeAnyRun) {
   EXPECT_EQ(binary.code, 2);
   EXPECT_NE(binary.err.find("--qlio /nonexistent/q: not an executable file"), std::string::npos)
       << binary.err;
+  const CliRun bare = run_qlio(
+      {"sweep", "--tables", "lnlz", "--out", out.string(), "--qlio", "no-such-qlio-binary"});
+  EXPECT_EQ(bare.code, 2);
+  EXPECT_NE(bare.err.find("--qlio no-such-qlio-binary: not an executable file on PATH"),
+            std::string::npos)
+      << bare.err;
   EXPECT_FALSE(std::filesystem::exists(out));
+  // A bare name is looked up on PATH, as the shell that runs the jobs does: `true` is found,
+  // runs, and leaves no summary.
+  const CliRun on_path =
+      run_qlio({"sweep", "--no-bags", "--tables", "lnlz", "--sensors", "livox", "--sequences",
+                "night13", "--out", out.string(), "--qlio", "true"});
+  EXPECT_EQ(on_path.code, 2);
+  EXPECT_NE(on_path.err.find("12 of 12 runs failed without a summary.json"), std::string::npos)
+      << on_path.err;
 }
 
 TEST(SweepCommand, UnknownSequenceIsAnInputError) {

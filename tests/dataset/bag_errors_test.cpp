@@ -348,6 +348,15 @@ TEST(BagErrors, TheSameRecordingTwiceIsRefused) {
   EXPECT_THAT(read_error({bag, copy}, small_ouster_profile()),
               AllOf(HasSubstr("good.bag"), HasSubstr("copy.bag"),
                     HasSubstr("/os_cloud_node/points"), HasSubstr("over the same time")));
+  // A topic of one message spans one instant: a copy of it is the same span.
+  {
+    BagWriter writer(dir.file("one.bag"), small_ouster_profile());
+    for (const auto& s : make_imu(kPeriodNs)) writer.write(s);
+    writer.write(make_ouster_scan(0));
+  }
+  std::filesystem::copy_file(dir.file("one.bag"), dir.file("one_copy.bag"));
+  EXPECT_THAT(read_error({dir.file("one.bag"), dir.file("one_copy.bag")}, small_ouster_profile()),
+              AllOf(HasSubstr("one_copy.bag"), HasSubstr("over the same time")));
 }
 
 TEST(BagErrors, NoBagsGiven) {
