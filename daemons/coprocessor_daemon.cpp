@@ -1,5 +1,7 @@
 #include "daemons/coprocessor_daemon.hpp"
 
+#include <fmt/format.h>
+
 #include "protocol/codec.hpp"
 
 namespace qlio::daemons {
@@ -14,6 +16,31 @@ std::optional<protocol::Header> header_of(std::span<const uint8_t> bytes) {
 }
 
 }  // namespace
+
+std::string failure(const CoprocessorDaemonReport& r) {
+  const std::string fused =
+      fmt::format("{} of {} scans replayed were fused", r.scans_fused, r.scans_replayed);
+  if (r.link_ended && !r.all_accounted) {
+    return fmt::format(
+        "the link closed before the run ended (the host or the link emulator went "
+        "away): {}",
+        fused);
+  }
+  if (r.timed_out && !r.linked) {
+    return fmt::format("no host answered on {}: {} HANDSHAKEs sent, none acknowledged",
+                       r.transport_name, r.handshakes_sent);
+  }
+  if (r.timed_out)
+    return fmt::format("the host fell silent (nothing came during the drain): {}", fused);
+  if (r.scans_replayed > 0 && r.scans_fused == 0) {
+    return fmt::format("no scan was fused ({} replayed, {} given up{})", r.scans_replayed,
+                       r.scans_abandoned,
+                       r.last_abandoned.empty() ? "" : ", the last for " + r.last_abandoned);
+  }
+  if (r.send_errors > 0)
+    return fmt::format("{} sends failed on {}", r.send_errors, r.transport_name);
+  return {};
+}
 
 nlohmann::json to_json(const CoprocessorDaemonReport& r) {
   nlohmann::json scans = nlohmann::json::array();
@@ -242,6 +269,8 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.last_abandoned = node_.last_abandoned();
   r.pings_lost = pings_lost_;
   r.clock_offset = clock_.estimate();
+  r.linked = node_.linked();
+  r.all_accounted = all_accounted();
   std::vector<double> latencies;
   for (const auto& [id, s] : scans_) {
     r.scans.push_back(s);

@@ -71,7 +71,14 @@ struct CoprocessorDaemonReport : DaemonLinkReport {
   std::optional<ClockOffsetEstimate> clock_offset;
   uint64_t pings_lost = 0;  ///< pings without a pong within ping_timeout_s (a lossy link)
   std::vector<CoprocessorDaemonScan> scans;
+  bool linked = false;         ///< the host acknowledged the HANDSHAKE
+  bool all_accounted = false;  ///< the replay ended and every scan was fused or given up
 };
+
+/// Why the run failed, in words for the user; empty when it did not: the link ended before every
+/// scan was accounted for, no host answered or it fell silent (the drain timed out), no scan was
+/// fused, or sends failed.
+std::string failure(const CoprocessorDaemonReport& report);
 
 nlohmann::json to_json(const CoprocessorDaemonReport& report);
 

@@ -22,6 +22,7 @@ void DaemonLink::receive_next() {
   transport_.async_receive([this, alive](std::error_code ec, link::Bytes bytes) {
     if (alive.expired() || closed_) return;
     if (ec) {
+      ended_ = true;
       if (on_end_) on_end_();  // the peer or the transport closed: nothing more will arrive
       return;
     }

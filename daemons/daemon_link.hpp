@@ -37,6 +37,8 @@ class DaemonLink {
   void close();
 
   bool closed() const { return closed_; }
+  /// The peer or the transport ended the link (not our close()).
+  bool ended() const { return ended_; }
   bool draining() const { return draining_; }
   /// Failed sends, except those the link lost (ISO-TP N_Bs: sends_lost).
   uint64_t send_errors() const { return send_errors_; }
@@ -48,7 +50,7 @@ class DaemonLink {
 
   link::Transport& transport_;
   boost::asio::steady_timer drain_timer_;
-  bool draining_ = false, closed_ = false;
+  bool draining_ = false, closed_ = false, ended_ = false;
   uint64_t send_errors_ = 0;
   uint64_t sends_lost_ = 0;
   MessageHandler on_message_;

@@ -5,7 +5,9 @@
 #include <boost/asio/signal_set.hpp>
 #include <charconv>
 #include <chrono>
+#include <cmath>
 #include <csignal>
+#include <filesystem>
 #include <fstream>
 #include <system_error>
 #include <vector>
@@ -46,31 +48,60 @@ void write_ready_file(const std::string& path, const std::string& description) {
   if (!out) throw common::InputError(fmt::format("--ready-file '{}': cannot write it", path));
 }
 
+/// The output directory, made before the run so that a bad --out is named before, not after it.
+void make_out_dir(const std::string& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec)
+    throw common::InputError(fmt::format("--out {}: cannot create it: {}", dir, ec.message()));
+}
+
 ReplayConfig replay_config(const DaemonOptions& o) {
-  if (o.speed <= 0.0) throw common::InputError(fmt::format("--speed {}: must be > 0", o.speed));
+  if (!(o.speed > 0.0 && std::isfinite(o.speed))) {
+    throw common::InputError(fmt::format("--speed {}: must be a finite number > 0", o.speed));
+  }
+  if (!(o.duration_s >= 0.0 && std::isfinite(o.duration_s))) {
+    throw common::InputError(
+        fmt::format("--duration {}: must be a finite number >= 0", o.duration_s));
+  }
+  if (!(o.ping_period_s >= 0.0 && std::isfinite(o.ping_period_s))) {
+    throw common::InputError(
+        fmt::format("--ping-period {}: must be a finite number >= 0", o.ping_period_s));
+  }
   ReplayConfig replay;
   replay.speed = o.speed;
   replay.duration_s = o.duration_s;
   return replay;
 }
 
-/// Runs io until the daemon ends or a signal stops it.
+/// Runs io until the daemon ends or a signal stops it; true if a signal did (a stop asked for:
+/// not a failure of the run, whatever it had reached).
 template <typename Daemon>
-void run_until_done(boost::asio::io_context& io, Daemon& daemon) {
+bool run_until_done(boost::asio::io_context& io, Daemon& daemon) {
+  bool signalled = false;
   boost::asio::signal_set signals(io, SIGINT, SIGTERM);
   signals.async_wait([&](const boost::system::error_code& ec, int signal_number) {
     if (ec) return;
     fmt::print(stderr, "signal {}: stopping\n", signal_number);
+    signalled = true;
     daemon.stop();
   });
   daemon.start([&] { signals.cancel(); });
   io.run();
+  return signalled;
 }
 
 void write_json(const std::filesystem::path& path, const nlohmann::json& json) {
   std::ofstream out(path);
   out << json.dump(2) << "\n";
   if (!out) throw common::InputError(fmt::format("writing {} failed", path.string()));
+}
+
+/// 0, or 2 with the failure on stderr (the reports are written either way).
+int exit_code(std::string_view daemon, const std::string& failure) {
+  if (failure.empty()) return 0;
+  fmt::print(stderr, "{}: error: {}\n", daemon, failure);
+  return 2;
 }
 
 }  // namespace
@@ -248,11 +279,12 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   config.replay = replay_config(o);
   config.ping_period_s = o.ping_period_s;
   auto source = open_source(o.source, profile, o.duration_s);
+  make_out_dir(o.out_dir);
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());
   CoprocessorDaemon daemon(io, *transport, *source, config);
-  run_until_done(io, daemon);
+  const bool signalled = run_until_done(io, daemon);
   const CoprocessorDaemonReport report = daemon.report();
   std::filesystem::create_directories(o.out_dir);
   write_json(std::filesystem::path(o.out_dir) / "coprocessor_report.json", to_json(report));
@@ -263,7 +295,7 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
                1e3 * report.clock_offset->offset_s, 1e3 * report.clock_offset->uncertainty_s,
                report.clock_offset->samples);
   }
-  return report.timed_out ? 2 : 0;
+  return signalled ? 0 : exit_code("qlio-coprocessor", failure(report));
 }
 
 int run_host_daemon(const DaemonOptions& o) {
@@ -272,16 +304,19 @@ int run_host_daemon(const DaemonOptions& o) {
   config.node = pipeline::host_node_config(daemon_run_config(profile, o.mode));
   config.replay = replay_config(o);
   auto source = open_source(o.source, profile, o.duration_s);
+  make_out_dir(o.out_dir);
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());
+  fmt::print(stderr, "qlio-host: waiting for the co-processor's HANDSHAKE on {}\n",
+             transport->describe());
   HostDaemon daemon(io, *transport, *source, config);
-  run_until_done(io, daemon);
+  const bool signalled = run_until_done(io, daemon);
   const HostDaemonReport report = daemon.report();
   write_host_outputs(o.out_dir, report);
   fmt::print("imu {} scans fused {}\n", report.imu_replayed, report.scans_fused);
   // A serial line gives no "peer closed": ending on the drain timeout is the host's normal end.
-  return report.send_errors == 0 ? 0 : 2;
+  return signalled ? 0 : exit_code("qlio-host", failure(report));
 }
 
 }  // namespace qlio::daemons

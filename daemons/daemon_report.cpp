@@ -54,6 +54,7 @@ DaemonLinkReport link_report(const DaemonLink& link, const SensorReplay& replay,
   r.send_errors = link.send_errors();
   r.sends_lost = link.sends_lost();
   r.timed_out = timed_out;
+  r.link_ended = link.ended();
   r.max_replay_late_ms = 1e3 * replay.max_late_s();
   if (replay.started()) r.replay_start_steady_ns = steady_ns(replay.start_time());
   return r;
@@ -66,6 +67,7 @@ void add_to_json(nlohmann::json& json, const DaemonLinkReport& r) {
   json["send_errors"] = r.send_errors;
   json["sends_lost"] = r.sends_lost;
   json["timed_out"] = r.timed_out;
+  json["link_ended"] = r.link_ended;
   json["max_replay_late_ms"] = r.max_replay_late_ms;
   json["replay_start_steady_ns"] = r.replay_start_steady_ns;
 }

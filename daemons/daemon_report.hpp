@@ -34,6 +34,7 @@ struct DaemonLinkReport {
   uint64_t send_errors = 0;
   uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
   bool timed_out = false;   ///< ended by the drain timeout, not by the peer closing the link
+  bool link_ended = false;  ///< the peer or the transport closed the link (not this daemon)
   double max_replay_late_ms = 0.0;
   /// When the replay clock started, on this machine's steady clock (steady_ns; compares two
   /// processes on one machine only; 0: it never started).

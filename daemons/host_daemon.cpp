@@ -11,6 +11,23 @@
 
 namespace qlio::daemons {
 
+std::string failure(const HostDaemonReport& r) {
+  if (!r.replay_started) {
+    return fmt::format("no co-processor HANDSHAKE came on {}{}", r.transport_name,
+                       r.link_ended ? " before the link closed" : "");
+  }
+  if (r.scans_fused == 0) {
+    return fmt::format(
+        "no scan was fused ({} IMU samples replayed, {} scans given up for their "
+        "measurements{})",
+        r.imu_replayed, r.scans_timed_out,
+        r.last_timeout.empty() ? "" : ", the last for " + r.last_timeout);
+  }
+  if (r.send_errors > 0)
+    return fmt::format("{} sends failed on {}", r.send_errors, r.transport_name);
+  return {};
+}
+
 nlohmann::json to_json(const HostDaemonReport& r) {
   nlohmann::json json = {{"node", "host"},
                          {"imu_replayed", r.imu_replayed},
@@ -90,6 +107,7 @@ HostDaemonReport HostDaemon::report() const {
   r.scans_timed_out = node_.scans_timed_out();
   r.last_timeout = node_.last_timeout();
   r.pings_answered = pings_answered_;
+  r.replay_started = replay_started_;
   std::vector<double> update_ms;
   for (const auto& s : reports_) {
     r.trajectory.push_back(s.pose);

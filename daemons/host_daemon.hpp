@@ -42,7 +42,13 @@ struct HostDaemonReport : DaemonLinkReport {
   uint64_t pings_answered = 0;  ///< clock-offset pings of the co-processor answered
   double update_ms_p50 = 0.0, update_ms_max = 0.0;
   common::Trajectory trajectory;  ///< posterior body poses at each scan's t_k, in order
+  bool replay_started = false;    ///< a HANDSHAKE came, so the IMU replay began
 };
+
+/// Why the run failed, in words for the user; empty when it did not: no HANDSHAKE came, no scan
+/// was fused, or sends failed. (A co-processor that goes away cannot be told from one that is
+/// done: the serial and CAN links have no goodbye; the co-processor's exit code tells.)
+std::string failure(const HostDaemonReport& report);
 
 nlohmann::json to_json(const HostDaemonReport& report);
 

@@ -22,13 +22,12 @@ inline void add_daemon_options(CLI::App& app, DaemonOptions& o) {
   app.add_option("--profile", o.profile, "LIO profile name or YAML path")->capture_default_str();
   app.add_option("--mode", o.mode, "qlio or rqrs")->capture_default_str();
   app.add_option("--out", o.out_dir, "output directory")->capture_default_str();
-  app.add_option("--duration", o.duration_s, "data seconds to replay (0: all)")
-      ->check(CLI::NonNegativeNumber);
-  app.add_option("--speed", o.speed, "replay speed factor")->check(CLI::PositiveNumber);
+  // The numbers are checked (NaN included) when the run is configured (daemon_main.cpp).
+  app.add_option("--duration", o.duration_s, "data seconds to replay (0: all)");
+  app.add_option("--speed", o.speed, "replay speed factor (> 0)");
   app.add_option("--ready-file", o.ready_file, "written once the link is open");
   app.add_option("--ping-period", o.ping_period_s,
                  "co-processor: seconds between clock-offset pings (0: none)")
-      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
 }
 

@@ -535,6 +535,71 @@ TEST(DaemonExecutables, SigtermStopsTheHostAndTheReportIsWritten) {
   EXPECT_TRUE(std::filesystem::exists(out / "trajectory.tum"));
 }
 
+// Each way a run can fail is named; a clean run and a lossy one that still fused are not failures.
+TEST(DaemonFailure, EachFailedEndIsNamedAndACleanOneIsNot) {
+  CoprocessorDaemonReport c;
+  c.transport_name = "uart:/dev/pts/9@921600";
+  c.scans_replayed = 20;
+  c.scans_fused = 18;
+  c.linked = true;
+  c.all_accounted = true;
+  EXPECT_EQ(failure(c), "");
+  c.link_ended = true;  // the host closed after the last STATE_UPDATE: a normal end
+  EXPECT_EQ(failure(c), "");
+  c.all_accounted = false;
+  c.scans_fused = 9;
+  EXPECT_EQ(failure(c),
+            "the link closed before the run ended (the host or the link emulator went away): 9 of "
+            "20 scans replayed were fused");
+  c.link_ended = false;
+  c.timed_out = true;
+  EXPECT_EQ(failure(c),
+            "the host fell silent (nothing came during the drain): 9 of 20 scans replayed were "
+            "fused");
+  c.linked = false;
+  c.handshakes_sent = 14;
+  EXPECT_EQ(failure(c),
+            "no host answered on uart:/dev/pts/9@921600: 14 HANDSHAKEs sent, none acknowledged");
+  c = {};
+  c.scans_replayed = 20;
+  c.linked = c.all_accounted = true;
+  c.scans_abandoned = 20;
+  c.last_abandoned = "message_lost";
+  EXPECT_EQ(failure(c), "no scan was fused (20 replayed, 20 given up, the last for message_lost)");
+  c.scans_fused = 1;
+  c.send_errors = 3;
+  c.transport_name = "canbus:/tmp/bus";
+  EXPECT_EQ(failure(c), "3 sends failed on canbus:/tmp/bus");
+
+  HostDaemonReport h;
+  h.transport_name = "canbus:/tmp/bus";
+  EXPECT_EQ(failure(h), "no co-processor HANDSHAKE came on canbus:/tmp/bus");
+  h.link_ended = true;
+  EXPECT_EQ(failure(h), "no co-processor HANDSHAKE came on canbus:/tmp/bus before the link closed");
+  h.replay_started = true;
+  h.imu_replayed = 400;
+  EXPECT_EQ(
+      failure(h),
+      "no scan was fused (400 IMU samples replayed, 0 scans given up for their measurements)");
+  h.scans_fused = 12;
+  EXPECT_EQ(failure(h), "");
+}
+
+// A co-processor with no host on its line says so and exits 2, its report written.
+TEST(DaemonExecutables, ACoprocessorWithNoHostFailsAndSaysSo) {
+  const auto out = fresh_dir("no_host");
+  PtyRelay relay;
+  const pid_t cop =
+      spawn("coprocessor", {"--link", "uart:" + relay.path(0) + "@921600", "--source",
+                            "bag:" + livox_bag().path.string(), "--out", out.string()});
+  ASSERT_GT(cop, 0);
+  EXPECT_EQ(wait_exit(cop, 60.0), 2);
+  const nlohmann::json c = read_json(out / "coprocessor_report.json");
+  EXPECT_EQ(c["scans_fused"], 0);
+  EXPECT_TRUE(c["timed_out"].get<bool>());
+  EXPECT_GT(c["handshakes_sent"].get<int>(), 1);
+}
+
 TEST(DaemonExecutables, BadSpecsAndMissingDevicesFailClearly) {
   const std::string bag = "bag:" + livox_bag().path.string();
   EXPECT_EQ(wait_exit(spawn("coprocessor", {"--link", "uart:/dev/qlio-missing@921600", "--source",
