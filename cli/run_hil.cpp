@@ -18,6 +18,7 @@
 #include "common/error.hpp"
 #include "common/sensor_data.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "link/uart_transport.hpp"
 #include "sim_link/link_config.hpp"
 
 namespace qlio::cli {
@@ -39,7 +40,15 @@ struct HilLink {
 
 HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   const std::string& spec = o.link;
-  sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
+  sim_link::LinkConfig link;
+  try {
+    link = sim_link::parse_link_spec(spec);
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(
+        fmt::format("--hil --link: {} (--hil takes can:RATE, canfd:ARB/DATA, uart:BAUD or spi:SCK; "
+                    "a SocketCAN interface is the daemons' own --link can:IFACE)",
+                    e.what()));
+  }
   const bool can = link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd;
   if (!can && o.background != "none") {
     throw common::InputError(fmt::format(
@@ -71,6 +80,13 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
     return h;
   }
   if (link.kind == sim_link::LinkKind::kUart) {
+    // The daemons open real (pseudo) terminals: termios rates only, refused before any starts.
+    if (!link::is_standard_baud(static_cast<uint32_t>(link.bitrate_bps))) {
+      throw common::InputError(fmt::format(
+          "--hil --link '{}': {:.0f} baud is not a standard termios rate (e.g. 115200, 460800, "
+          "921600, 1000000)",
+          spec, link.bitrate_bps));
+    }
     const std::string baud = fmt::format("{:.0f}", link.bitrate_bps);
     h.capture = dir / "capture.pcapng";
     h.emulator_args.insert(h.emulator_args.end(),

@@ -200,6 +200,16 @@ TEST(RunHilErrors, AnUnsupportedLinkIsNamed) {
   const CliRun run = run_qlio({"run", "--hil", "--link", "ideal", "--out", dir.path().string()});
   EXPECT_NE(run.code, 0);
   EXPECT_NE(run.err.find("HIL runs over"), std::string::npos) << run.err;
+  const CliRun iface =
+      run_qlio({"run", "--hil", "--link", "can:vcan0", "--out", dir.path().string()});
+  EXPECT_EQ(iface.code, 2);
+  EXPECT_NE(iface.err.find("the daemons' own --link can:IFACE"), std::string::npos) << iface.err;
+  const CliRun baud =
+      run_qlio({"run", "--hil", "--link", "uart:12345", "--out", dir.path().string()});
+  EXPECT_EQ(baud.code, 2);
+  EXPECT_NE(baud.err.find("12345 baud is not a standard termios rate"), std::string::npos)
+      << baud.err;
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "link.log")) << "no process was started";
 }
 
 // The daemons take their settings from --profile alone: a flag that would be dropped on the way
