@@ -16,6 +16,7 @@
 #include <utility>
 
 #include "common/error.hpp"
+#include "link/parent_lifetime.hpp"
 
 extern char** environ;
 
@@ -85,7 +86,19 @@ ChildProcess::ChildProcess(const std::string& program, const std::vector<std::st
                                    O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
   posix_spawn_file_actions_addclose(&actions, STDIN_FILENO);
-  const int rc = posix_spawn(&pid_, program.c_str(), &actions, nullptr, argv.data(), environ);
+  // Our environment, and our pid for the link tools and daemons to end with us
+  // (link::end_with_parent).
+  std::vector<std::string> env_strings;
+  for (char** e = environ; *e != nullptr; ++e) {
+    if (!std::string_view(*e).starts_with(std::string(link::kParentPidVariable) + "=")) {
+      env_strings.emplace_back(*e);
+    }
+  }
+  env_strings.push_back(fmt::format("{}={}", link::kParentPidVariable, ::getpid()));
+  std::vector<char*> envp;
+  for (auto& e : env_strings) envp.push_back(e.data());
+  envp.push_back(nullptr);
+  const int rc = posix_spawn(&pid_, program.c_str(), &actions, nullptr, argv.data(), envp.data());
   posix_spawn_file_actions_destroy(&actions);
   if (rc != 0) {
     pid_ = -1;

@@ -4,8 +4,10 @@
 
 #include "daemons/daemon_main.hpp"
 #include "daemons/tools/daemon_options.hpp"
+#include "link/parent_lifetime.hpp"
 
 int main(int argc, char** argv) {
+  qlio::link::end_with_parent();
   CLI::App app{"qlio-host: the QLIO host node over a real link, replaying a dataset in real time"};
   qlio::daemons::DaemonOptions options;
   qlio::daemons::add_daemon_options(app, options);

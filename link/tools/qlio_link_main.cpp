@@ -32,6 +32,7 @@
 #include "link/can_bridge.hpp"
 #include "link/can_bus_server.hpp"
 #include "link/capture.hpp"
+#include "link/parent_lifetime.hpp"
 #include "link/socketcan_channel.hpp"
 #include "link/spi_bridge.hpp"
 #include "link/uart_bridge.hpp"
@@ -338,6 +339,7 @@ int run_spi(const Options& o, const qlio::sim_link::LinkConfig& link) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qlio::link::end_with_parent();
   CLI::App app{"qlio-link: the link emulator between qlio-coprocessor and qlio-host"};
   Options o;
   app.add_option("--link", o.link,
