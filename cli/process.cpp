@@ -88,13 +88,12 @@ ChildProcess::ChildProcess(const std::string& program, const std::vector<std::st
   posix_spawn_file_actions_addclose(&actions, STDIN_FILENO);
   // Our environment, and our pid for the link tools and daemons to end with us
   // (link::end_with_parent).
+  const std::string tie = fmt::format("{}=", link::kParentPidVariable);
   std::vector<std::string> env_strings;
   for (char** e = environ; *e != nullptr; ++e) {
-    if (!std::string_view(*e).starts_with(std::string(link::kParentPidVariable) + "=")) {
-      env_strings.emplace_back(*e);
-    }
+    if (!std::string_view(*e).starts_with(tie)) env_strings.emplace_back(*e);
   }
-  env_strings.push_back(fmt::format("{}={}", link::kParentPidVariable, ::getpid()));
+  env_strings.push_back(tie + std::to_string(::getpid()));
   std::vector<char*> envp;
   for (auto& e : env_strings) envp.push_back(e.data());
   envp.push_back(nullptr);

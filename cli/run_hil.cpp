@@ -5,10 +5,12 @@
 
 #include <fmt/format.h>
 
+#include <cctype>
 #include <chrono>
 #include <csignal>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <thread>
@@ -44,10 +46,12 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   try {
     link = sim_link::parse_link_spec(spec);
   } catch (const std::invalid_argument& e) {
-    throw common::InputError(
-        fmt::format("--hil --link: {} (--hil takes can:RATE, canfd:ARB/DATA, uart:BAUD or spi:SCK; "
-                    "a SocketCAN interface is the daemons' own --link can:IFACE)",
-                    e.what()));
+    // can:vcan0 is the daemons' SocketCAN spec, not a rate.
+    const bool interface_name = spec.starts_with("can:") && spec.size() > 4 &&
+                                std::isalpha(static_cast<unsigned char>(spec[4]));
+    throw common::InputError(fmt::format(
+        "--hil --link: {} (--hil takes can:RATE, canfd:ARB/DATA, uart:BAUD or spi:SCK{})", e.what(),
+        interface_name ? "; a SocketCAN interface is the daemons' own --link can:IFACE" : ""));
   }
   const bool can = link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd;
   if (!can && o.background != "none") {
@@ -81,7 +85,8 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   }
   if (link.kind == sim_link::LinkKind::kUart) {
     // The daemons open real (pseudo) terminals: termios rates only, refused before any starts.
-    if (!link::is_standard_baud(static_cast<uint32_t>(link.bitrate_bps))) {
+    if (link.bitrate_bps > std::numeric_limits<uint32_t>::max() ||
+        !link::is_standard_baud(static_cast<uint32_t>(link.bitrate_bps))) {
       throw common::InputError(fmt::format(
           "--hil --link '{}': {:.0f} baud is not a standard termios rate (e.g. 115200, 460800, "
           "921600, 1000000)",

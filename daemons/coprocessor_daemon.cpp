@@ -245,6 +245,7 @@ void CoprocessorDaemon::check_done() {
 }
 
 void CoprocessorDaemon::finish(bool timed_out) {
+  accounted_at_end_ = all_accounted();  // before the pending scans are given up below
   finished_ = true;
   timed_out_ = timed_out;
   replay_.stop();
@@ -270,7 +271,7 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.pings_lost = pings_lost_;
   r.clock_offset = clock_.estimate();
   r.linked = node_.linked();
-  r.all_accounted = all_accounted();
+  r.all_accounted = accounted_at_end_;
   std::vector<double> latencies;
   for (const auto& [id, s] : scans_) {
     r.scans.push_back(s);

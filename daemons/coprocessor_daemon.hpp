@@ -141,6 +141,7 @@ class CoprocessorDaemon {
   bool pinging_ = false;
   std::size_t scans_replayed_ = 0, scans_fused_ = 0;
   bool finished_ = false, timed_out_ = false;
+  bool accounted_at_end_ = false;   ///< all_accounted() when the run ended, before abandon_pending
   uint64_t messages_received_ = 0;  ///< from the host, pongs included
   uint64_t received_at_drain_ = 0;  ///< messages_received_ when the drain started
 };

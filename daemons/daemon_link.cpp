@@ -36,11 +36,15 @@ void DaemonLink::send(link::Bytes message, SentHandler on_sent) {
   transport_.async_send(std::move(message),
                         [this, alive, on_sent = std::move(on_sent)](std::error_code ec) {
                           if (alive.expired()) return;
-                          // No flow control in time: the link lost the FF or its FC (a
-                          // loss the impairment or a real bus causes), not a broken link.
-                          if (ec == link::LinkErrc::kTimeoutBs) {
+                          // A send the link's end aborted (our close, the peer's, the
+                          // transport's failure, which ended the receive too) is not a send
+                          // error: the end is reported as such.
+                          const bool aborted = closed_ || ended_ || ec == link::LinkErrc::kClosed;
+                          // No flow control in time: the link lost the FF or its FC (a loss
+                          // the impairment or a real bus causes), not a broken link.
+                          if (!aborted && ec == link::LinkErrc::kTimeoutBs) {
                             ++sends_lost_;
-                          } else if (ec) {
+                          } else if (!aborted && ec) {
                             ++send_errors_;
                           }
                           if (on_sent && !closed_) on_sent(ec);

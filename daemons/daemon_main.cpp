@@ -286,7 +286,6 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   CoprocessorDaemon daemon(io, *transport, *source, config);
   const bool signalled = run_until_done(io, daemon);
   const CoprocessorDaemonReport report = daemon.report();
-  std::filesystem::create_directories(o.out_dir);
   write_json(std::filesystem::path(o.out_dir) / "coprocessor_report.json", to_json(report));
   fmt::print("scans {} fused {} latency p50 {:.1f} ms p99 {:.1f} ms\n", report.scans_replayed,
              report.scans_fused, report.latency.p50_ms, report.latency.p99_ms);

@@ -4,9 +4,13 @@
 #include "cli/process.hpp"
 
 #include <gtest/gtest.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <csignal>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -33,11 +37,35 @@ TEST(ChildProcess, TheChildIsToldOurPidAndItsOutputGoesToTheLog) {
   EXPECT_EQ(read_text(log), "parent=" + std::to_string(::getpid()) + "\n");
 }
 
-// A grandchild is not tied to our child's parent: end_with_parent takes the variable away.
-TEST(ChildProcess, EndWithParentKeepsTheTieToItself) {
-  ASSERT_EQ(::setenv(link::kParentPidVariable, std::to_string(::getppid()).c_str(), 1), 0);
-  link::end_with_parent();  // our parent is alive: nothing happens to us
-  EXPECT_EQ(std::getenv(link::kParentPidVariable), nullptr);
+/// In a forked child: sets QLIO_PARENT_PID to `parent_pid`, calls end_with_parent and exits
+/// with 0 if its death signal is SIGTERM and the variable is gone, else 1. The child's end.
+int end_with_parent_in_child(pid_t parent_pid) {
+  const pid_t child = ::fork();
+  if (child == 0) {
+    ::setenv(link::kParentPidVariable, std::to_string(parent_pid).c_str(), 1);
+    link::end_with_parent();
+    int signal_number = 0;
+    ::prctl(PR_GET_PDEATHSIG, &signal_number);
+    ::_exit(signal_number == SIGTERM && std::getenv(link::kParentPidVariable) == nullptr ? 0 : 1);
+  }
+  int status = 0;
+  ::waitpid(child, &status, 0);
+  return status;
+}
+
+// Tied to a live parent: the death signal is set, the variable is not passed on. Given a parent
+// that is gone already: the process stops at once (SIGTERM).
+TEST(ChildProcess, EndWithParentTiesToALiveParentAndStopsForADeadOne) {
+  const int tied = end_with_parent_in_child(::getpid());
+  ASSERT_TRUE(WIFEXITED(tied));
+  EXPECT_EQ(WEXITSTATUS(tied), 0);
+
+  const pid_t gone = ::fork();
+  if (gone == 0) ::_exit(0);
+  ::waitpid(gone, nullptr, 0);  // reaped: its pid names no process now
+  const int stopped = end_with_parent_in_child(gone);
+  ASSERT_TRUE(WIFSIGNALED(stopped));
+  EXPECT_EQ(WTERMSIG(stopped), SIGTERM);
 }
 
 TEST(ChildProcess, SeeLogQuotesTheLastLines) {

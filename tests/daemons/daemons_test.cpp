@@ -16,6 +16,7 @@
 #include <fstream>
 #include <functional>
 #include <iostream>
+#include <iterator>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -435,16 +436,25 @@ class PtyRelay {
   std::thread thread_;
 };
 
-pid_t spawn(const std::string& node, const std::vector<std::string>& args) {
+/// Starts qlio-NODE ARGS; its stderr into `stderr_path` when given.
+pid_t spawn(const std::string& node, const std::vector<std::string>& args,
+            const std::filesystem::path& stderr_path = {}) {
   const std::string exe = std::string(QLIO_BINARY_DIR) + "/daemons/qlio-" + node;
   std::vector<std::string> all = {exe};
   all.insert(all.end(), args.begin(), args.end());
   std::vector<char*> argv;
   for (auto& a : all) argv.push_back(a.data());
   argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  if (!stderr_path.empty()) {
+    posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, stderr_path.c_str(),
+                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  }
   pid_t pid = -1;
-  if (posix_spawn(&pid, exe.c_str(), nullptr, nullptr, argv.data(), environ) != 0) return -1;
-  return pid;
+  const int rc = posix_spawn(&pid, exe.c_str(), &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return rc == 0 ? pid : -1;
 }
 
 /// The exit code of pid, killing it (SIGKILL, by its pid) if it has not ended within timeout_s.
@@ -544,7 +554,7 @@ TEST(DaemonFailure, EachFailedEndIsNamedAndACleanOneIsNot) {
   c.linked = true;
   c.all_accounted = true;
   EXPECT_EQ(failure(c), "");
-  c.link_ended = true;  // the host closed after the last STATE_UPDATE: a normal end
+  c.link_ended = true;  // the link ended once every scan was accounted for: not a failure
   EXPECT_EQ(failure(c), "");
   c.all_accounted = false;
   c.scans_fused = 9;
@@ -588,12 +598,19 @@ TEST(DaemonFailure, EachFailedEndIsNamedAndACleanOneIsNot) {
 // A co-processor with no host on its line says so and exits 2, its report written.
 TEST(DaemonExecutables, ACoprocessorWithNoHostFailsAndSaysSo) {
   const auto out = fresh_dir("no_host");
+  std::filesystem::create_directories(out);
   PtyRelay relay;
-  const pid_t cop =
-      spawn("coprocessor", {"--link", "uart:" + relay.path(0) + "@921600", "--source",
-                            "bag:" + livox_bag().path.string(), "--out", out.string()});
+  const pid_t cop = spawn("coprocessor",
+                          {"--link", "uart:" + relay.path(0) + "@921600", "--source",
+                           "bag:" + livox_bag().path.string(), "--out", out.string()},
+                          out / "stderr.txt");
   ASSERT_GT(cop, 0);
   EXPECT_EQ(wait_exit(cop, 60.0), 2);
+  std::ifstream err_in(out / "stderr.txt");
+  const std::string err((std::istreambuf_iterator<char>(err_in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(err.find("qlio-coprocessor: error: no host answered on uart:"), std::string::npos)
+      << err;
+  EXPECT_NE(err.find("HANDSHAKEs sent, none acknowledged"), std::string::npos) << err;
   const nlohmann::json c = read_json(out / "coprocessor_report.json");
   EXPECT_EQ(c["scans_fused"], 0);
   EXPECT_TRUE(c["timed_out"].get<bool>());
