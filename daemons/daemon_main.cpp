@@ -254,8 +254,21 @@ std::unique_ptr<link::Transport> open_transport(boost::asio::io_context& io, std
                                                 NodeRole role, std::string_view spi_role,
                                                 const std::string& capture_path,
                                                 std::string_view isotp) {
+  // What another link kind would take is refused, not dropped.
+  const bool spi = spec.starts_with("spi:");
+  const bool can = spec.starts_with("can:") || spec.starts_with("canbus:");
+  if (!spi && !spi_role.empty()) {
+    throw common::InputError(fmt::format("--role: for spi: links only, not '{}'", spec));
+  }
+  if (!spi && !capture_path.empty()) {
+    throw common::InputError(fmt::format(
+        "--capture: for spi: links only, not '{}' (qlio-link captures CAN and UART)", spec));
+  }
+  if (!can && isotp != "qlio") {
+    throw common::InputError(fmt::format("--isotp {}: for can: links only, not '{}'", isotp, spec));
+  }
   try {
-    if (spec.starts_with("spi:")) return open_spi(io, spec, role, spi_role, capture_path);
+    if (spi) return open_spi(io, spec, role, spi_role, capture_path);
     if (spec.starts_with("can:") || spec.starts_with("canbus:"))
       return open_can(io, spec, role, isotp);
     if (spec.starts_with("uart:")) {

@@ -222,6 +222,10 @@ int run_uart(const Options& o, const qlio::sim_link::LinkConfig& link) {
   if (o.dev_coprocessor.empty() || o.dev_host.empty()) {
     throw CLI::ValidationError("--dev-coprocessor/--dev-host", "required for a UART link");
   }
+  if (o.dev_coprocessor == o.dev_host) {
+    throw CLI::ValidationError("--dev-coprocessor/--dev-host",
+                               "the two ends need two paths, not '" + o.dev_host + "' twice");
+  }
   qlio::link::UartBridgeConfig config;
   config.baud_bps = static_cast<uint32_t>(link.bitrate_bps);
   config.impairments = qlio::sim_link::parse_impairment_spec(o.impair);

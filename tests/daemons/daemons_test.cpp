@@ -625,6 +625,23 @@ TEST(DaemonExecutables, BadSpecsAndMissingDevicesFailClearly) {
             1);
   EXPECT_EQ(wait_exit(spawn("host", {"--link", "uart:/dev/null@12345", "--source", bag}), 10.0), 1);
   EXPECT_EQ(wait_exit(spawn("host", {"--source", "tape:x"}), 10.0), 1);
+  // What another link kind takes is refused by name, before the device is opened.
+  const auto dir = fresh_dir("other_kinds");
+  std::filesystem::create_directories(dir);
+  const struct {
+    std::vector<std::string> flags;
+    std::string says;
+  } others[] = {{{"--capture", "x.pcapng"}, "--capture: for spi: links only"},
+                {{"--role", "master"}, "--role: for spi: links only"},
+                {{"--isotp", "kernel"}, "--isotp kernel: for can: links only"}};
+  for (const auto& other : others) {
+    std::vector<std::string> args{"--link", "uart:/dev/qlio-missing@921600", "--source", bag};
+    args.insert(args.end(), other.flags.begin(), other.flags.end());
+    EXPECT_EQ(wait_exit(spawn("host", args, dir / "err.txt"), 10.0), 1) << other.says;
+    std::ifstream in(dir / "err.txt");
+    const std::string err((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    EXPECT_NE(err.find(other.says), std::string::npos) << err;
+  }
   EXPECT_THROW(parse_uart_spec("uart:/dev/ttyUSB0"), common::InputError);
   EXPECT_THROW(parse_uart_spec("can:/dev/x@1"), common::InputError);
   const link::UartTransportConfig c = parse_uart_spec("uart:/dev/pts/3@115200");
