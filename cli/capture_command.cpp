@@ -43,11 +43,7 @@ captures::CaptureAnalysis analyze_capture_file(const fs::path& capture, const st
                                                std::string_view link_option) {
   const std::string link_spec = capture_link_spec(capture, spec);
   captures::AnalysisConfig config = base;
-  try {
-    config.link = sim_link::parse_link_spec(link_spec);
-  } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("{}: {}", link_option, e.what()));
-  }
+  config.link = parse_link_option(link_option, link_spec);
   try {
     const captures::CaptureInput input = captures::read_capture(capture.string());
     return captures::analyze(input, config);

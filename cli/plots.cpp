@@ -7,6 +7,7 @@
 
 #include "cli/process.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "dataset/trajectory_io.hpp"
 
 namespace qlio::cli {
@@ -99,9 +100,7 @@ std::string read_text(const fs::path& path) {
 
 std::vector<fs::path> render_figures(const std::vector<Figure>& figures, const fs::path& dir) {
   const std::string gnuplot = find_gnuplot();
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+  common::make_output_dir(dir);
   const fs::path abs = fs::absolute(dir);
   std::vector<fs::path> pngs;
   for (const auto& figure : figures) {
@@ -109,6 +108,7 @@ std::vector<fs::path> render_figures(const std::vector<Figure>& figures, const f
     const fs::path script = abs / (figure.name + ".gp");
     write_text(script, figure.script);
     const fs::path png = abs / (figure.name + ".png");
+    std::error_code ec;
     fs::remove(png, ec);
     const fs::path log = abs / (figure.name + ".gnuplot.log");
     // The script names its files relative to the directory: gnuplot changes into it first.

@@ -23,6 +23,7 @@
 #include "cli/run_report.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "coprocessor/association_refine.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/metrics.hpp"
@@ -186,7 +187,7 @@ void run_central(const RunOptions& o) {
   Input input = open_input(o, profile);
   // Read the ground truth first, so that a bad file fails before a long run, not after it.
   const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
-  const std::filesystem::path out = make_output_dir(o.out_dir);
+  const std::filesystem::path out = common::make_output_dir(o.out_dir);
 
   pipeline::CentralOdometry odometry(profile.central, wall_seconds);
   std::ofstream scans_csv = open_output(out / "scans.csv");
@@ -285,21 +286,17 @@ void refuse_what_the_run_ignores(const CLI::App& cmd, const RunOptions& o) {
 
 /// `--hil` starts the daemons with --profile alone, so a flag that overrides the profile (or
 /// shapes a sim: source) would be dropped without a word. It is refused instead, naming the way.
-void refuse_what_hil_ignores(const CLI::App& cmd) {
+void refuse_what_hil_ignores(const CLI::App& cmd, const RunOptions& o) {
   // The flags that shape the run in-process; --hil passes none of them on.
   std::vector<std::string> given = given_options(cmd, kSplitOptions);
-  for (auto& name : given_options(
-           cmd, "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise")) {
-    given.push_back(std::move(name));
-  }
-  if (cmd.count("--mode") > 0) {
-    const auto mode = cmd.get_option("--mode")->as<std::string>();
-    if (mode != "qlio" && mode != "rqrs") {
-      throw common::InputError(fmt::format(
-          "--hil --mode {}: the daemons run the split modes only (qlio, rqrs); leave --mode out "
-          "for qlio, or run --mode {} without --hil",
-          mode, mode));
-    }
+  const auto in_process = given_options(
+      cmd, "--zero-compute --threads --limit --seed --noise-seed --columns --no-noise");
+  given.insert(given.end(), in_process.begin(), in_process.end());
+  if (cmd.count("--mode") > 0 && o.mode != "qlio" && o.mode != "rqrs") {
+    throw common::InputError(fmt::format(
+        "--hil --mode {}: the daemons run the split modes only (qlio, rqrs); leave --mode out "
+        "for qlio, or run --mode {} without --hil",
+        o.mode, o.mode));
   }
   if (given.empty()) return;
   throw common::InputError(fmt::format(
@@ -310,7 +307,8 @@ void refuse_what_hil_ignores(const CLI::App& cmd) {
 }
 
 void run(const RunOptions& o) {
-  if (!o.report_dir.empty()) make_output_dir(o.report_dir);  // fails before a long run, not after
+  if (!o.report_dir.empty())
+    common::make_output_dir(o.report_dir);  // fails before a long run, not after
   if (o.hil) {
     run_hil(o);
   } else if (o.mode != "central" || !o.link.empty()) {
@@ -453,7 +451,7 @@ void add_run_command(CLI::App& app) {
   cmd->add_flag("--quiet", opts->quiet, "No progress lines on stderr");
   cmd->callback([opts, cmd] {
     if (opts->hil) {
-      refuse_what_hil_ignores(*cmd);
+      refuse_what_hil_ignores(*cmd, *opts);
     } else {
       refuse_what_the_run_ignores(*cmd, *opts);
     }

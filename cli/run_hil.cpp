@@ -18,6 +18,7 @@
 #include "cli/process.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "common/sensor_data.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "link/uart_transport.hpp"
@@ -44,13 +45,13 @@ HilLink hil_link(const RunOptions& o, const fs::path& dir) {
   const std::string& spec = o.link;
   sim_link::LinkConfig link;
   try {
-    link = sim_link::parse_link_spec(spec);
-  } catch (const std::invalid_argument& e) {
+    link = parse_link_option("--hil --link", spec);
+  } catch (const common::InputError& e) {
     // can:vcan0 is the daemons' SocketCAN spec, not a rate.
     const bool interface_name = spec.starts_with("can:") && spec.size() > 4 &&
                                 std::isalpha(static_cast<unsigned char>(spec[4]));
     throw common::InputError(fmt::format(
-        "--hil --link: {} (--hil takes can:RATE, canfd:ARB/DATA, uart:BAUD or spi:SCK{})", e.what(),
+        "{} (--hil takes can:RATE, canfd:ARB/DATA, uart:BAUD or spi:SCK{})", e.what(),
         interface_name ? "; a SocketCAN interface is the daemons' own --link can:IFACE" : ""));
   }
   const bool can = link.kind == sim_link::LinkKind::kCan || link.kind == sim_link::LinkKind::kCanFd;
@@ -263,7 +264,7 @@ void run_hil(const RunOptions& options) {
   RunOptions o = options;
   if (o.mode == "central") o.mode = "qlio";  // the default: the callback refused it if given
   if (o.link.empty()) o.link = "canfd:1M/5M";
-  const fs::path dir = make_output_dir(o.out_dir);
+  const fs::path dir = common::make_output_dir(o.out_dir);
   const HilLink link = hil_link(o, fs::absolute(dir));
   const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
   pipeline::LinkedRunConfig config =

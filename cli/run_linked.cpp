@@ -9,6 +9,7 @@
 
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "pipeline/linked_run.hpp"
 #include "protocol/codec.hpp"
@@ -52,11 +53,7 @@ pipeline::LinkedRunConfig linked_config(const RunOptions& o, const pipeline::Lio
     throw common::InputError(
         fmt::format("--lp/--ln/--lz/--rthr/--gate with profile {}: {}", o.profile, e.what()));
   }
-  try {
-    c.link = sim_link::parse_link_spec(link_spec(o));
-  } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("--link: {}", e.what()));
-  }
+  c.link = parse_link_option("--link", link_spec(o));
   apply_impairments(c.link, o);
   c.measured_compute = !o.zero_compute;
   return c;
@@ -320,7 +317,7 @@ void run_linked(const RunOptions& o) {
   if (!warning.empty()) std::cerr << warning << "\n";
   Input input = open_input(o, profile);
   const std::optional<common::Trajectory> gt = load_ground_truth(o, input);
-  const std::filesystem::path out = make_output_dir(o.out_dir);
+  const std::filesystem::path out = common::make_output_dir(o.out_dir);
 
   pipeline::LinkedRun run(config, wall_seconds);
   std::ofstream csv = open_output(out / "scans.csv");

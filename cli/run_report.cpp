@@ -10,6 +10,7 @@
 #include "cli/capture_plots.hpp"
 #include "cli/plots.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/trajectory_io.hpp"
 
@@ -201,7 +202,7 @@ std::string run_report_markdown(const RunReportContent& c) {
 
 fs::path write_run_report(const RunOptions& o) {
   const fs::path out(o.out_dir);
-  const fs::path dir = make_output_dir(o.report_dir);
+  const fs::path dir = common::make_output_dir(o.report_dir);
   RunReportContent c;
   c.hil = o.hil;
   c.out_dir = fs::absolute(out).lexically_normal().string();

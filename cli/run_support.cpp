@@ -209,15 +209,17 @@ nlohmann::json read_json_file(const std::filesystem::path& path) {
   }
 }
 
-double wall_seconds() { return common::steady_now_s(); }
-
-std::filesystem::path make_output_dir(const std::string& dir) {
-  const std::filesystem::path out(dir);
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw common::InputError(fmt::format("cannot create {}: {}", out.string(), ec.message()));
-  return out;
+sim_link::LinkConfig parse_link_option(std::string_view option, std::string_view spec) {
+  try {
+    sim_link::LinkConfig link = sim_link::parse_link_spec(spec);
+    sim_link::validate(link);
+    return link;
+  } catch (const std::invalid_argument& e) {
+    throw common::InputError(fmt::format("{}: {}", option, e.what()));
+  }
 }
+
+double wall_seconds() { return common::steady_now_s(); }
 
 void add_accuracy(nlohmann::json& summary, const std::optional<common::Trajectory>& gt,
                   const Input& input, const common::Trajectory& estimate,

@@ -131,10 +131,12 @@ inline constexpr double kCycleLinkShareWarned = 0.7;
 /// queue and time out. Empty for other modes, no cap, an ideal link or a cycle that fits.
 std::string scan_cycle_warning(const pipeline::LinkedRunConfig& c, std::string_view link_spec,
                                double scan_period_s);
+/// A link spec given as `option` (e.g. "--link"), parsed and validated; common::InputError
+/// "OPTION: link 'SPEC': what" when it is not one.
+sim_link::LinkConfig parse_link_option(std::string_view option, std::string_view spec);
+
 /// The wall clock the cores' stage timers read [s].
 double wall_seconds();
-/// The output directory, created.
-std::filesystem::path make_output_dir(const std::string& dir);
 /// Adds "accuracy" (or "accuracy_error") to the summary when ground truth is known.
 void add_accuracy(nlohmann::json& summary, const std::optional<common::Trajectory>& gt,
                   const Input& input, const common::Trajectory& estimate,

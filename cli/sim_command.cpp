@@ -17,6 +17,7 @@
 #include "cli/commands.hpp"
 #include "cli/option_checks.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "dataset/bag_writer.hpp"
 #include "dataset/metrics.hpp"
 #include "dataset/profile.hpp"
@@ -221,12 +222,7 @@ void print_summary(const nlohmann::json& j, const std::filesystem::path& out) {
 void run_sim(const SimOptions& o) {
   const dataset::DatasetProfile profile =
       dataset::load_dataset_profile(o.profile.empty() ? "mcd-" + o.sensor : o.profile);
-  const std::filesystem::path out(o.out_dir);
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec)
-    throw common::InputError("cannot create output directory " + out.string() + ": " +
-                             ec.message());
+  const std::filesystem::path out = common::make_output_dir(o.out_dir);
   const auto t_start = std::chrono::steady_clock::now();
   dataset::SimSource source(make_sim_config(o, profile));
   const std::filesystem::path bag_path = out / (o.sequence + ".bag");

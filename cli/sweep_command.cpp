@@ -22,6 +22,7 @@
 #include "cli/process.hpp"
 #include "cli/run_support.hpp"
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "dataset/sim_trajectory.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -189,7 +190,8 @@ std::filesystem::path summary_path(const SweepOptions& o, const Job& job) {
 void make_bags(const SweepOptions& o, const std::vector<Job>& jobs) {
   const std::string binary = o.qlio_binary.empty() ? this_executable() : o.qlio_binary;
   std::set<std::pair<std::string, std::string>> done;
-  make_output_dir((std::filesystem::path(o.out_dir) / "bags").string());  // names a bad --out
+  common::make_output_dir(
+      (std::filesystem::path(o.out_dir) / "bags").string());  // names a bad --out
   for (const auto& job : jobs) {
     if (!done.insert({job.sensor, job.sequence}).second) continue;
     const auto dir = bag_dir(o, job.sensor, job.sequence);
@@ -520,11 +522,7 @@ void sweep(const SweepOptions& o) {
                                            found ? "" : " on PATH"));
     }
   }
-  try {
-    sim_link::validate(sim_link::parse_link_spec(o.link));
-  } catch (const std::invalid_argument& e) {
-    throw common::InputError(fmt::format("--link: {}", e.what()));
-  }
+  parse_link_option("--link", o.link);  // refused before any run
   const std::vector<Job> jobs = build_jobs(o);
   if (o.bags && !o.collect_only) make_bags(o, jobs);
   if (o.emit_jobs) {
@@ -536,7 +534,7 @@ void sweep(const SweepOptions& o) {
     }
     return;
   }
-  make_output_dir((std::filesystem::path(o.out_dir) / "runs").string());
+  common::make_output_dir((std::filesystem::path(o.out_dir) / "runs").string());
   if (!o.collect_only) run_jobs(o, jobs);
   collect(o, jobs);
   require_summaries(o, jobs);

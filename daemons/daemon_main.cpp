@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "common/error.hpp"
+#include "common/output_dir.hpp"
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/host_daemon.hpp"
 #include "dataset/bag_source.hpp"
@@ -46,14 +47,6 @@ void write_ready_file(const std::string& path, const std::string& description) {
   std::ofstream out(path);
   out << description << "\n";
   if (!out) throw common::InputError(fmt::format("--ready-file '{}': cannot write it", path));
-}
-
-/// The output directory, made before the run so that a bad --out is named before, not after it.
-void make_out_dir(const std::string& dir) {
-  std::error_code ec;
-  std::filesystem::create_directories(dir, ec);
-  if (ec)
-    throw common::InputError(fmt::format("--out {}: cannot create it: {}", dir, ec.message()));
 }
 
 ReplayConfig replay_config(const DaemonOptions& o) {
@@ -292,7 +285,7 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   config.replay = replay_config(o);
   config.ping_period_s = o.ping_period_s;
   auto source = open_source(o.source, profile, o.duration_s);
-  make_out_dir(o.out_dir);
+  common::make_output_dir(o.out_dir);  // a bad --out fails before the run, not after it
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());
@@ -316,7 +309,7 @@ int run_host_daemon(const DaemonOptions& o) {
   config.node = pipeline::host_node_config(daemon_run_config(profile, o.mode));
   config.replay = replay_config(o);
   auto source = open_source(o.source, profile, o.duration_s);
-  make_out_dir(o.out_dir);
+  common::make_output_dir(o.out_dir);  // a bad --out fails before the run, not after it
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());

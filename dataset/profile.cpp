@@ -149,8 +149,12 @@ std::filesystem::path dataset_config_dir() {
 
 DatasetProfile parse_dataset_profile(std::string_view yaml_text, std::string_view source,
                                      std::string_view default_name) {
+  return parse_dataset_profile(parse_yaml_document(yaml_text, source), source, default_name);
+}
+
+DatasetProfile parse_dataset_profile(const YAML::Node& root, std::string_view source,
+                                     std::string_view default_name) {
   const Context ctx{std::string(source)};
-  const YAML::Node root = parse_yaml_document(yaml_text, source);
   if (!root.IsMap() || !root["dataset"]) {
     throw InputError(fmt::format("{}: no top-level 'dataset:' section", source));
   }

@@ -8,6 +8,10 @@
 
 #include "common/sensor_data.hpp"
 
+namespace YAML {
+class Node;
+}
+
 namespace qlio::dataset {
 
 /// What the header stamp of a LiDAR message marks.
@@ -53,6 +57,10 @@ DatasetProfile load_dataset_profile(std::string_view name_or_path);
 /// (they belong to other modules); unknown keys inside `dataset:` are errors. `source` names the
 /// document in error messages; `default_name` is used when the section has no `name:`.
 DatasetProfile parse_dataset_profile(std::string_view yaml_text, std::string_view source,
+                                     std::string_view default_name);
+/// The same on a document already parsed (parse_yaml_document), for readers of its other
+/// sections.
+DatasetProfile parse_dataset_profile(const YAML::Node& root, std::string_view source,
                                      std::string_view default_name);
 
 }  // namespace qlio::dataset

@@ -206,8 +206,8 @@ void read_qlio(const YAML::Node& root, std::string_view source, LioProfile& prof
 LioProfile parse_lio_profile(std::string_view yaml_text, std::string_view source,
                              std::string_view default_name) {
   LioProfile profile;
-  profile.dataset = dataset::parse_dataset_profile(yaml_text, source, default_name);
-  const YAML::Node root = dataset::parse_yaml_document(yaml_text, source);
+  const YAML::Node root = dataset::parse_yaml_document(yaml_text, source);  // parsed once
+  profile.dataset = dataset::parse_dataset_profile(root, source, default_name);
   CentralConfig& c = profile.central;
   c.T_body_lidar = profile.dataset.T_body_lidar;
   // A misspelled section would silently leave all of its settings at their defaults.
