@@ -20,7 +20,7 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
-local kProtocolVersion = 5
+local kProtocolVersion = 6
 local kMaxMotionSamples = 16
 local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
@@ -38,7 +38,7 @@ local qlio_link = Proto("qlio_link", "QLIO link capture (UART frame / SPI transf
 
 local message_types = {
   [1] = "HANDSHAKE", [2] = "POSE_REQUEST", [3] = "POSE_RESPONSE", [4] = "MEASUREMENTS",
-  [5] = "STATE_UPDATE", [6] = "HEARTBEAT", [7] = "SCAN_DATA",
+  [5] = "STATE_UPDATE", [6] = "HEARTBEAT", [7] = "SCAN_DATA", [8] = "END",
 }
 local rq_modes = { [0] = "kNormal", [1] = "kResidualVector" }
 local encodings = { [0] = "kQuantized", [1] = "kFloat32" }
@@ -63,6 +63,13 @@ local F = {
   encoding = ProtoField.uint8("qlio.handshake.encoding", "Measurement encoding", base.DEC,
                               encodings),
   dither = ProtoField.uint8("qlio.handshake.dither", "Residual dither (0 none, 1 subtractive)"),
+  coprocessor_session = ProtoField.uint32("qlio.handshake.coprocessor_session",
+                                          "Co-processor session", base.HEX),
+  host_session = ProtoField.uint32("qlio.handshake.host_session",
+                                   "Host session (0: the co-processor's HANDSHAKE)", base.HEX),
+  extrinsic = ProtoField.double("qlio.handshake.T_body_lidar", "T_body_lidar entry"),
+  scans_replayed = ProtoField.uint32("qlio.end.scans_replayed", "Scans replayed"),
+  scans_fused = ProtoField.uint32("qlio.end.scans_fused", "Scans fused"),
   t_k = ProtoField.int64("qlio.t_k", "t_k [ns]"),
   t_prev = ProtoField.int64("qlio.t_prev", "t_prev [ns]"),
   t = ProtoField.int64("qlio.t", "t [ns]"),
@@ -263,8 +270,11 @@ end
 
 -- ---- Bodies ----
 
+-- HANDSHAKE: the quantizer (30 bytes), the two sessions (2 x u32), T_body_lidar (12 x f64,
+-- row-major [R | t]).
+local kHandshakeBytes = 30 + 8 + 96
 local function dissect_handshake(tvb, pinfo, tree, offset)
-  if not have(tvb, tree, offset, 30, "HANDSHAKE") then return nil end
+  if not have(tvb, tree, offset, kHandshakeBytes, "HANDSHAKE") then return nil end
   tree:add(F.l_p, tvb(offset, 1))
   tree:add(F.l_n, tvb(offset + 1, 1))
   tree:add(F.l_z, tvb(offset + 2, 1))
@@ -274,6 +284,12 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
   tree:add(F.mode, tvb(offset + 27, 1))
   tree:add(F.encoding, tvb(offset + 28, 1))
   tree:add(F.dither, tvb(offset + 29, 1))
+  tree:add(F.coprocessor_session, tvb(offset + 30, 4))
+  tree:add(F.host_session, tvb(offset + 34, 4))
+  local extrinsic = tree:add(qlio, tvb(offset + 38, 96), "T_body_lidar [R | t], row-major")
+  for i = 0, 11 do
+    extrinsic:add(F.extrinsic, tvb(offset + 38 + 8 * i, 8))
+  end
   local params = { l_p = tvb(offset, 1):uint(), l_n = tvb(offset + 1, 1):uint(),
                    l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 28, 1):uint() }
   local valid = params.l_p >= 1 and params.l_p <= 16 and params.l_n >= 1 and params.l_n <= 8 and
@@ -284,7 +300,14 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
   else
     tree:add_proto_expert_info(E.invalid, "HANDSHAKE parameters out of range")
   end
-  return offset + 30
+  return offset + kHandshakeBytes
+end
+
+local function dissect_end(tvb, _, tree, offset)
+  if not have(tvb, tree, offset, 8, "END") then return nil end
+  tree:add(F.scans_replayed, tvb(offset, 4))
+  tree:add(F.scans_fused, tvb(offset + 4, 4))
+  return offset + 8
 end
 
 local function dissect_stamp_body(field, name)
@@ -484,6 +507,7 @@ local bodies = {
   [5] = dissect_state_update,
   [6] = dissect_stamp_body(F.t, "HEARTBEAT t"),
   [7] = dissect_scan_data,
+  [8] = dissect_end,
 }
 
 -- ---- QLIO message ----

@@ -126,7 +126,10 @@ Bytes Coprocessor::encode(protocol::Body body, uint32_t scan_id) {
                           config_.quantizer);
 }
 
-Bytes Coprocessor::handshake() { return encode(protocol::Handshake{config_.quantizer}, 0); }
+Bytes Coprocessor::handshake() {
+  return encode(protocol::Handshake{config_.quantizer, config_.session, 0, config_.T_body_lidar},
+                0);
+}
 
 std::vector<Bytes> Coprocessor::on_scan(const common::LidarScan& scan) {
   if (!linked_) {
@@ -176,12 +179,7 @@ std::vector<Bytes> Coprocessor::on_message(std::span<const uint8_t> bytes) {
   }
   const protocol::Message& message = *decoded.message;
   if (const auto* ack = std::get_if<protocol::Handshake>(&message.body)) {
-    if (!(ack->params == config_.quantizer)) {
-      reject("co-processor: the host acknowledged other quantizer parameters");
-      return {};
-    }
-    linked_ = true;
-    return {};
+    return on_acknowledgement(*ack);
   }
   if (const auto* pose = std::get_if<protocol::PoseResponse>(&message.body)) {
     const auto it = std::find_if(pending_.begin(), pending_.end(), [&](const PendingScan& p) {
@@ -218,6 +216,47 @@ std::vector<Bytes> Coprocessor::on_message(std::span<const uint8_t> bytes) {
   if (std::holds_alternative<protocol::Heartbeat>(message.body)) return {};
   reject(fmt::format("co-processor: unexpected {} from the host",
                      protocol::to_string(message.header.type)));
+  return {};
+}
+
+void Coprocessor::set_conflict(std::string why) {
+  if (conflict_.empty()) conflict_ = "co-processor: " + std::move(why);
+}
+
+std::vector<Bytes> Coprocessor::on_acknowledgement(const protocol::Handshake& ack) {
+  if (ack.host_session == 0) {
+    set_conflict(fmt::format(
+        "a HANDSHAKE of co-processor session {:08x} (ours: {:08x}): a second co-processor is on "
+        "this link",
+        ack.coprocessor_session, config_.session));
+    return {};
+  }
+  if (ack.coprocessor_session != config_.session) {
+    set_conflict(fmt::format(
+        "the host acknowledged co-processor session {:08x}, not ours ({:08x}): a second "
+        "co-processor is on this link",
+        ack.coprocessor_session, config_.session));
+    return {};
+  }
+  if (host_session_ && *host_session_ != ack.host_session) {
+    set_conflict(fmt::format(
+        "two hosts acknowledged the HANDSHAKE (host sessions {:08x} and {:08x}): two hosts are "
+        "on this link",
+        *host_session_, ack.host_session));
+    return {};
+  }
+  if (!(ack.params == config_.quantizer)) {
+    reject("co-processor: the host acknowledged other quantizer parameters");
+    return {};
+  }
+  if (const std::string d = protocol::extrinsic_difference(config_.T_body_lidar, ack.T_body_lidar);
+      !d.empty()) {
+    set_conflict("the host's T_body_lidar differs from ours " + d +
+                 ": the two ends run different profiles");
+    return {};
+  }
+  host_session_ = ack.host_session;
+  linked_ = true;
   return {};
 }
 

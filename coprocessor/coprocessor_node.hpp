@@ -46,6 +46,9 @@ struct CoprocessorConfig {
   /// Split mode: the most scans held waiting for the host (a dead host must not make the
   /// co-processor keep every LiDAR scan); beyond it the oldest is abandoned. At least 1.
   std::size_t max_pending_scans = 32;
+  /// This run's id in the HANDSHAKE, which the host echoes (the daemon draws it at random, so
+  /// that acknowledgements for another co-processor on the same link show).
+  uint32_t session = 0;
 };
 
 /// Why the co-processor gave up on a scan (split mode). Abandoned scans are never inserted into
@@ -113,7 +116,7 @@ class Coprocessor {
  public:
   explicit Coprocessor(const CoprocessorConfig& config, Clock clock = {});
 
-  /// The HANDSHAKE that opens the link (quantizer parameters).
+  /// The HANDSHAKE that opens the link (quantizer parameters, session, LiDAR extrinsic).
   Bytes handshake();
   /// A scan is complete (at its end stamp).
   std::vector<Bytes> on_scan(const common::LidarScan& scan);
@@ -129,6 +132,10 @@ class Coprocessor {
   void abandon_pending();
 
   bool linked() const { return linked_; }
+  /// Why this link cannot run, once an acknowledgement showed it (a second co-processor or a
+  /// second host on the link, or a host whose LiDAR extrinsic differs); empty while none did.
+  /// The first such finding stays; the driver ends the run on it.
+  const std::string& conflict() const { return conflict_; }
   int64_t scans_before_link() const { return scans_before_link_; }
   int64_t rejected_messages() const { return rejected_messages_; }
   const std::string& last_error() const { return last_error_; }
@@ -163,6 +170,8 @@ class Coprocessor {
   Bytes process_scan_codec(PendingScan& pending);
   void insert_scan(const Eigen::Isometry3d& T_world_body);
   void reject(std::string error);
+  std::vector<Bytes> on_acknowledgement(const protocol::Handshake& ack);
+  void set_conflict(std::string why);
   /// Abandons the front pending scan.
   void abandon_front(AbandonReason reason, std::string why);
   double now() const { return clock_ ? clock_() : 0.0; }
@@ -172,6 +181,8 @@ class Coprocessor {
   LocalMap map_;
   PlaneAssociator associator_;
   bool linked_ = false;
+  std::optional<uint32_t> host_session_;  ///< of the first acknowledgement
+  std::string conflict_;
   uint16_t seq_ = 0;
   uint32_t next_scan_id_ = 1;
   std::deque<PendingScan> pending_;

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include "daemons/run_end.hpp"
 #include "protocol/codec.hpp"
 
 namespace qlio::daemons {
@@ -20,6 +21,7 @@ std::optional<protocol::Header> header_of(std::span<const uint8_t> bytes) {
 std::string failure(const CoprocessorDaemonReport& r) {
   const std::string fused =
       fmt::format("{} of {} scans replayed were fused", r.scans_fused, r.scans_replayed);
+  if (!r.conflict.empty()) return r.conflict;
   if (r.link_ended && !r.all_accounted) {
     return fmt::format(
         "the link closed before the run ended (the host or the link emulator went "
@@ -66,6 +68,8 @@ nlohmann::json to_json(const CoprocessorDaemonReport& r) {
       {"latency", to_json(r.latency)},
       {"clock_offset", r.clock_offset ? to_json(*r.clock_offset) : nlohmann::json()},
       {"pings_lost", r.pings_lost},
+      {"ends_sent", r.ends_sent},
+      {"end_acknowledged", r.end_acknowledged},
       {"scans", scans}};
   add_to_json(json, r);
   return json;
@@ -79,7 +83,8 @@ CoprocessorDaemon::CoprocessorDaemon(boost::asio::io_context& io, link::Transpor
             [this] { return std::chrono::duration<double>(SteadyClock::now() - epoch_).count(); }),
       replay_(io, source, ReplayKind::kLidar, config_.replay),
       handshake_timer_(io),
-      ping_timer_(io) {}
+      ping_timer_(io),
+      end_timer_(io) {}
 
 void CoprocessorDaemon::start(DoneHandler on_done) {
   on_done_ = std::move(on_done);
@@ -111,8 +116,19 @@ void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
     on_pong(*pong, now);
     return;
   }
+  if (decode_end(bytes)) {  // the host's echo of our END
+    if (ending_ && !finished_) {
+      end_acknowledged_ = true;
+      finish(false);
+    }
+    return;
+  }
   const std::optional<protocol::Header> h = header_of(bytes);
   link_.send_all(node_.on_message(bytes));
+  if (!node_.conflict().empty()) {  // a second node on the link, or another set-up
+    finish(false);
+    return;
+  }
   feed_held();
   collect_reports();
   if (node_.linked() && !pinging_ && config_.ping_period_s > 0.0) {
@@ -232,7 +248,7 @@ void CoprocessorDaemon::check_done() {
   if (finished_ || !replay_.done()) return;
   // An outstanding ping is waited for: the host's answer would otherwise meet a closed link.
   if (all_accounted() && !ping_sent_s_) {
-    finish(false);
+    end_run();
     return;
   }
   if (!link_.draining()) received_at_drain_ = messages_received_;
@@ -240,8 +256,39 @@ void CoprocessorDaemon::check_done() {
   // measurement timeout needs IMU past their end, and its replay ended with ours), so they are
   // abandoned (run_ended) and the run ends normally while the host still talks to us; a host
   // that said nothing during the whole drain is a failed run (timed_out, exit code 2).
-  link_.drain(config_.drain_timeout_s,
-              [this] { finish(messages_received_ == received_at_drain_); });
+  link_.drain(config_.drain_timeout_s, [this] {
+    if (messages_received_ == received_at_drain_) {
+      finish(true);
+    } else {
+      end_run();
+    }
+  });
+}
+
+void CoprocessorDaemon::end_run() {
+  if (ending_ || finished_) return;
+  ending_ = true;
+  if (!node_.linked()) {  // no host to tell
+    finish(false);
+    return;
+  }
+  send_end();
+}
+
+void CoprocessorDaemon::send_end() {
+  if (finished_) return;
+  if (ends_sent_ >= static_cast<uint64_t>(std::max(config_.end_tries, 1))) {
+    finish(false);  // no echo: the host went away at the very end, or the link lost them
+    return;
+  }
+  ++ends_sent_;
+  link_.send(encode_end(ping_seq_++, {static_cast<uint32_t>(scans_replayed_),
+                                      static_cast<uint32_t>(scans_fused_)}));
+  end_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
+      std::chrono::duration<double>(config_.ping_timeout_s)));
+  end_timer_.async_wait([this](const boost::system::error_code& ec) {
+    if (!ec) send_end();
+  });
 }
 
 void CoprocessorDaemon::finish(bool timed_out) {
@@ -251,6 +298,7 @@ void CoprocessorDaemon::finish(bool timed_out) {
   replay_.stop();
   handshake_timer_.cancel();
   ping_timer_.cancel();
+  end_timer_.cancel();
   node_.abandon_pending();  // every scan ends fused or counted
   collect_reports();
   // Nothing the node would still send matters now (the last STATE_UPDATE is in, or we give up).
@@ -272,6 +320,9 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.clock_offset = clock_.estimate();
   r.linked = node_.linked();
   r.all_accounted = accounted_at_end_;
+  r.conflict = node_.conflict();
+  r.ends_sent = ends_sent_;
+  r.end_acknowledged = end_acknowledged_;
   std::vector<double> latencies;
   for (const auto& [id, s] : scans_) {
     r.scans.push_back(s);

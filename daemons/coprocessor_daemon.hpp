@@ -44,6 +44,9 @@ struct CoprocessorDaemonConfig {
   /// The HANDSHAKE is sent again this often until the host acknowledged it (a host that came up
   /// after the first one, or a lost frame) [s]; 0: once.
   double handshake_retry_s = 0.5;
+  /// The END that closes a normal run: sent again after ping_timeout_s without the host's
+  /// echo, at most this often; then the run ends all the same (end_acknowledged false).
+  int end_tries = 3;
 };
 
 /// One scan as the daemon saw it.
@@ -73,6 +76,8 @@ struct CoprocessorDaemonReport : DaemonLinkReport {
   std::vector<CoprocessorDaemonScan> scans;
   bool linked = false;         ///< the host acknowledged the HANDSHAKE
   bool all_accounted = false;  ///< the replay ended and every scan was fused or given up
+  uint64_t ends_sent = 0;      ///< END messages (the first and its retries)
+  bool end_acknowledged = false;  ///< the host echoed the END
 };
 
 /// Why the run failed, in words for the user; empty when it did not: the link ended before every
@@ -112,6 +117,9 @@ class CoprocessorDaemon {
   bool all_accounted() const;
   void on_pong(const HeartbeatStamp& pong, SteadyClock::time_point now);
   void check_done();
+  /// A normal end: END to the host, finish() on its echo (or after config.end_tries).
+  void end_run();
+  void send_end();
   void finish(bool timed_out);
 
   DaemonLink link_;
@@ -133,6 +141,9 @@ class CoprocessorDaemon {
   boost::asio::steady_timer handshake_timer_;
   uint64_t handshakes_sent_ = 0;
   boost::asio::steady_timer ping_timer_;
+  boost::asio::steady_timer end_timer_;
+  bool ending_ = false, end_acknowledged_ = false;
+  uint64_t ends_sent_ = 0;
   ClockOffsetEstimator clock_;
   std::optional<double> ping_sent_s_;  ///< our replay clock when the outstanding ping left
   uint16_t ping_seq_ = 0;

@@ -1,5 +1,7 @@
 #include "daemons/daemon_main.hpp"
 
+#include "daemons/run_end.hpp"
+
 #include <fmt/format.h>
 
 #include <boost/asio/signal_set.hpp>
@@ -16,6 +18,7 @@
 #include "common/output_dir.hpp"
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/host_daemon.hpp"
+#include "daemons/run_end.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/sim_source.hpp"
 #include "link/can_bus_client.hpp"
@@ -282,6 +285,7 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
   CoprocessorDaemonConfig config;
   config.node = pipeline::coprocessor_node_config(daemon_run_config(profile, o.mode));
+  config.node.session = random_session();
   config.replay = replay_config(o);
   config.ping_period_s = o.ping_period_s;
   auto source = open_source(o.source, profile, o.duration_s);
@@ -307,6 +311,7 @@ int run_host_daemon(const DaemonOptions& o) {
   const pipeline::LioProfile profile = pipeline::load_lio_profile(o.profile);
   HostDaemonConfig config;
   config.node = pipeline::host_node_config(daemon_run_config(profile, o.mode));
+  config.node.session = random_session();
   config.replay = replay_config(o);
   auto source = open_source(o.source, profile, o.duration_s);
   common::make_output_dir(o.out_dir);  // a bad --out fails before the run, not after it
@@ -320,7 +325,6 @@ int run_host_daemon(const DaemonOptions& o) {
   const HostDaemonReport report = daemon.report();
   write_host_outputs(o.out_dir, report);
   fmt::print("imu {} scans fused {}\n", report.imu_replayed, report.scans_fused);
-  // A serial line gives no "peer closed": ending on the drain timeout is the host's normal end.
   return signalled ? 0 : exit_code("qlio-host", failure(report));
 }
 

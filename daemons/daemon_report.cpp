@@ -68,6 +68,7 @@ void add_to_json(nlohmann::json& json, const DaemonLinkReport& r) {
   json["sends_lost"] = r.sends_lost;
   json["timed_out"] = r.timed_out;
   json["link_ended"] = r.link_ended;
+  json["conflict"] = r.conflict;
   json["max_replay_late_ms"] = r.max_replay_late_ms;
   json["replay_start_steady_ns"] = r.replay_start_steady_ns;
 }

@@ -35,6 +35,9 @@ struct DaemonLinkReport {
   uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
   bool timed_out = false;   ///< ended by the drain timeout, not by the peer closing the link
   bool link_ended = false;  ///< the peer or the transport closed the link (not this daemon)
+  /// Why the link could not run (a second node on it, or the two ends' LiDAR extrinsics
+  /// differ: the node's conflict()); empty when nothing showed.
+  std::string conflict;
   double max_replay_late_ms = 0.0;
   /// When the replay clock started, on this machine's steady clock (steady_ns; compares two
   /// processes on one machine only; 0: it never started).

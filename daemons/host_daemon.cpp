@@ -7,6 +7,7 @@
 
 #include "common/error.hpp"
 #include "dataset/trajectory_io.hpp"
+#include "daemons/run_end.hpp"
 #include "protocol/codec.hpp"
 
 namespace qlio::daemons {
@@ -16,12 +17,20 @@ std::string failure(const HostDaemonReport& r) {
     return fmt::format("no co-processor HANDSHAKE came on {}{}", r.transport_name,
                        r.link_ended ? " before the link closed" : "");
   }
+  if (!r.conflict.empty()) return r.conflict;
   if (r.scans_fused == 0) {
     return fmt::format(
         "no scan was fused ({} IMU samples replayed, {} scans given up for their "
         "measurements{})",
         r.imu_replayed, r.scans_timed_out,
         r.last_timeout.empty() ? "" : ", the last for " + r.last_timeout);
+  }
+  if (!r.coprocessor_end) {
+    return fmt::format(
+        "the co-processor did not end the run: {} without its END (it went away, or the link "
+        "lost the END and its retries); {} scans fused",
+        r.link_ended ? "the link closed" : "nothing came for the drain after the IMU data",
+        r.scans_fused);
   }
   if (r.send_errors > 0)
     return fmt::format("{} sends failed on {}", r.send_errors, r.transport_name);
@@ -36,6 +45,11 @@ nlohmann::json to_json(const HostDaemonReport& r) {
                          {"scans_timed_out", r.scans_timed_out},
                          {"last_timeout", r.last_timeout},
                          {"pings_answered", r.pings_answered},
+                         {"coprocessor_end",
+                          r.coprocessor_end
+                              ? nlohmann::json{{"scans_replayed", r.coprocessor_end->scans_replayed},
+                                               {"scans_fused", r.coprocessor_end->scans_fused}}
+                              : nlohmann::json()},
                          {"update_ms_p50", r.update_ms_p50},
                          {"update_ms_max", r.update_ms_max}};
   add_to_json(json, r);
@@ -69,10 +83,27 @@ void HostDaemon::on_message(const link::Bytes& bytes) {
     }
     return;
   }
+  if (const std::optional<protocol::End> end = decode_end(bytes)) {
+    on_end(*end);
+    return;
+  }
   const std::optional<protocol::Header> h = protocol::decode_header(bytes);
   if (!replay_started_ && h && h->type == protocol::MessageType::kHandshake) start_replay();
-  link_.send_all(node_.on_message(bytes));
+  std::vector<link::Bytes> out = node_.on_message(bytes);
   collect_reports();
+  if (!node_.conflict().empty()) {  // a second node on the link, or another set-up
+    // What the node still says (the acknowledgement naming our extrinsic) goes out first.
+    link_.send_all(std::move(out), [this](std::error_code) { finish(false); });
+    return;
+  }
+  link_.send_all(std::move(out));
+}
+
+void HostDaemon::on_end(const protocol::End& end) {
+  if (!replay_started_ || coprocessor_end_) return;  // not ours to answer, or answered
+  coprocessor_end_ = end;
+  // The echo tells the co-processor it may close; the run ends once it went.
+  link_.send(encode_end(0, end), [this](std::error_code) { finish(false); });
 }
 
 void HostDaemon::start_replay() {
@@ -91,6 +122,7 @@ void HostDaemon::collect_reports() {
 }
 
 void HostDaemon::finish(bool timed_out) {
+  if (finished_) return;
   finished_ = true;
   timed_out_ = timed_out;
   replay_.stop();
@@ -108,6 +140,8 @@ HostDaemonReport HostDaemon::report() const {
   r.last_timeout = node_.last_timeout();
   r.pings_answered = pings_answered_;
   r.replay_started = replay_started_;
+  r.conflict = node_.conflict();
+  r.coprocessor_end = coprocessor_end_;
   std::vector<double> update_ms;
   for (const auto& s : reports_) {
     r.trajectory.push_back(s.pose);

@@ -26,9 +26,10 @@ namespace qlio::daemons {
 struct HostDaemonConfig {
   host::HostNodeConfig node;
   ReplayConfig replay;
-  /// After the last IMU sample: how long to keep serving the co-processor before ending [s]
-  /// (the run normally ends earlier, when the co-processor closes the link).
-  double drain_timeout_s = 2.0;
+  /// After the last IMU sample: how long to keep serving the co-processor before ending [s].
+  /// The run normally ends earlier, on the co-processor's END; this covers the co-processor's
+  /// own drain (CoprocessorDaemonConfig.drain_timeout_s, 5 s) and its END retries (3 x 1 s).
+  double drain_timeout_s = 10.0;
 };
 
 struct HostDaemonReport : DaemonLinkReport {
@@ -43,11 +44,14 @@ struct HostDaemonReport : DaemonLinkReport {
   double update_ms_p50 = 0.0, update_ms_max = 0.0;
   common::Trajectory trajectory;  ///< posterior body poses at each scan's t_k, in order
   bool replay_started = false;    ///< a HANDSHAKE came, so the IMU replay began
+  /// The co-processor's END (its run ended normally), with its counts; unset: none came.
+  std::optional<protocol::End> coprocessor_end;
 };
 
-/// Why the run failed, in words for the user; empty when it did not: no HANDSHAKE came, no scan
-/// was fused, or sends failed. (A co-processor that goes away cannot be told from one that is
-/// done: the serial and CAN links have no goodbye; the co-processor's exit code tells.)
+/// Why the run failed, in words for the user; empty when it did not: no HANDSHAKE came, the
+/// link showed a second node or another set-up (conflict), no scan was fused, the co-processor
+/// never ended the run (no END: it went away, or the link lost the END and its retries), or
+/// sends failed.
 std::string failure(const HostDaemonReport& report);
 
 nlohmann::json to_json(const HostDaemonReport& report);
@@ -71,6 +75,7 @@ class HostDaemon {
 
  private:
   void on_message(const link::Bytes& bytes);
+  void on_end(const protocol::End& end);
   void start_replay();
   void collect_reports();
   void finish(bool timed_out);
@@ -84,6 +89,7 @@ class HostDaemon {
   std::vector<host::HostScanReport> reports_;
   bool replay_started_ = false;
   uint64_t pings_answered_ = 0;
+  std::optional<protocol::End> coprocessor_end_;
   bool finished_ = false, timed_out_ = false;
 };
 

@@ -51,6 +51,10 @@ HostNode::HostNode(const HostNodeConfig& config, Clock clock)
         fmt::format("HostNodeConfig.measurement_timeout_s = {}: must be a finite number > 0 [s]",
                     config.measurement_timeout_s));
   }
+  if (config.session == 0) {
+    throw std::invalid_argument(
+        "HostNodeConfig.session = 0: must be nonzero (0 marks a co-processor's HANDSHAKE)");
+  }
   if (config.motion_samples < 0 ||
       config.motion_samples > static_cast<int>(protocol::kMaxMotionSamples)) {
     throw std::invalid_argument(
@@ -112,7 +116,7 @@ std::vector<Bytes> HostNode::answer_ready() {
   std::vector<Bytes> out;
   if (!filter_.initialized()) return out;
   if (params_ && !acked_) {
-    out.push_back(encode(protocol::Handshake{*params_}, 0));
+    out.push_back(acknowledgement());
     acked_ = true;
   }
   if (awaiting_ && past_deadline(awaiting_->t_k)) {
@@ -162,10 +166,9 @@ std::vector<Bytes> HostNode::on_message(std::span<const uint8_t> bytes) {
     return {};
   }
   const protocol::Message& message = *decoded.message;
+  if (!conflict_.empty()) return {};
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
-    params_ = handshake->params;
-    acked_ = false;
-    return answer_ready();
+    return on_handshake(*handshake);
   }
   if (!params_) {
     reject(fmt::format("host: {} before the handshake", protocol::to_string(message.header.type)));
@@ -185,6 +188,43 @@ std::vector<Bytes> HostNode::on_message(std::span<const uint8_t> bytes) {
   reject(fmt::format("host: unexpected {} from the co-processor",
                      protocol::to_string(message.header.type)));
   return {};
+}
+
+std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) {
+  if (handshake.host_session != 0) {
+    conflict_ = fmt::format(
+        "host: another host's acknowledgement (host session {:08x}; ours: {:08x}) is on this link: "
+        "two hosts on one link",
+        handshake.host_session, config_.session);
+    return {};
+  }
+  if (coprocessor_session_ && *coprocessor_session_ != handshake.coprocessor_session) {
+    conflict_ = fmt::format(
+        "host: a HANDSHAKE of co-processor session {:08x} while session {:08x} runs: two "
+        "co-processors on one link, or the co-processor restarted (restart the host with it)",
+        handshake.coprocessor_session, *coprocessor_session_);
+    return {};
+  }
+  coprocessor_session_ = handshake.coprocessor_session;
+  params_ = handshake.params;
+  acked_ = false;
+  if (const std::string d =
+          protocol::extrinsic_difference(config_.T_body_lidar, handshake.T_body_lidar);
+      !d.empty()) {
+    conflict_ = "host: the co-processor's T_body_lidar differs from this host's " + d +
+                ": the two ends run different profiles";
+    // Acknowledged all the same (with this host's extrinsic), so that the co-processor names
+    // the difference too instead of waiting for an answer.
+    acked_ = true;
+    return {acknowledgement()};
+  }
+  return answer_ready();
+}
+
+Bytes HostNode::acknowledgement() {
+  return encode(
+      protocol::Handshake{*params_, *coprocessor_session_, config_.session, config_.T_body_lidar},
+      0);
 }
 
 Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t bytes,

@@ -36,6 +36,9 @@ struct HostNodeConfig {
   /// Send the prior's pose covariance (its Cholesky factor) in every POSE_RESPONSE, so that the
   /// co-processor's re-association is regularized by the filter's own prior (an extension).
   bool send_prior_spread = false;
+  /// This host's id in its acknowledgement, nonzero (0 marks a co-processor's HANDSHAKE; the
+  /// daemon draws it at random, so that a second host on the link shows).
+  uint32_t session = 1;
 };
 
 /// The lower Cholesky factor of belief.P's pose block [dp, dtheta], as POSE_RESPONSE carries it;
@@ -88,6 +91,12 @@ class HostNode {
 
   const HostFilter& filter() const { return filter_; }
   bool linked() const { return acked_; }
+  /// Why this link cannot run, once a HANDSHAKE showed it (another co-processor session or
+  /// another host's acknowledgement on the link, or a co-processor whose LiDAR extrinsic
+  /// differs); empty while none did. The first finding stays; the node answers nothing more
+  /// (but the acknowledgement that tells the co-processor of a different extrinsic), and the
+  /// driver ends the run on it.
+  const std::string& conflict() const { return conflict_; }
   int64_t rejected_messages() const { return rejected_messages_; }
   const std::string& last_error() const { return last_error_; }
   /// Scans given up for their MEASUREMENTS (each once), and what the last one was.
@@ -103,6 +112,10 @@ class HostNode {
 
   Bytes encode(protocol::Body body, uint32_t scan_id);
   std::vector<Bytes> answer_ready();
+  std::vector<Bytes> on_handshake(const protocol::Handshake& handshake);
+  /// The acknowledgement of the co-processor's HANDSHAKE: its parameters and session, ours, and
+  /// this host's LiDAR extrinsic.
+  Bytes acknowledgement();
   /// config_.motion_samples poses from the pose database, evenly spaced inside the response's
   /// (t_prev, t_k), relative to the prior T_world_body_k; fewer when the database lacks them.
   std::vector<protocol::MotionSample> motion_samples(const protocol::PoseResponse& response,
@@ -119,6 +132,8 @@ class HostNode {
   HostFilter filter_;
   std::optional<protocol::QuantizerParams> params_;
   bool acked_ = false;
+  std::optional<uint32_t> coprocessor_session_;  ///< of the first HANDSHAKE
+  std::string conflict_;
   uint16_t seq_ = 0;
   std::deque<Request> requests_;
   std::optional<Request> awaiting_;  ///< answered, measurements not yet applied

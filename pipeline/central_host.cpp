@@ -42,7 +42,7 @@ common::LidarScan to_scan(const protocol::ScanData& data,
 }  // namespace
 
 CentralHost::CentralHost(const CentralConfig& config, StageClock clock)
-    : clock_(clock), odometry_(pass_through(config), clock) {}
+    : clock_(clock), T_body_lidar_(config.T_body_lidar), odometry_(pass_through(config), clock) {}
 
 std::vector<Bytes> CentralHost::on_imu(const common::ImuSample& sample) {
   imu_.push_back(sample);
@@ -89,7 +89,10 @@ std::vector<Bytes> CentralHost::on_message(std::span<const uint8_t> bytes) {
   const protocol::Message& message = *decoded.message;
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
     params_ = handshake->params;
-    return {protocol::encode(protocol::make_message(*handshake, seq_++, 0), params_)};
+    protocol::Handshake ack = *handshake;  // acknowledged as the split host does (HostNode)
+    ack.host_session = kSession;
+    ack.T_body_lidar = T_body_lidar_;
+    return {protocol::encode(protocol::make_message(ack, seq_++, 0), params_)};
   }
   const auto* data = std::get_if<protocol::ScanData>(&message.body);
   if (!data) {

@@ -45,7 +45,10 @@ class CentralHost {
   void feed_until(common::Stamp t);
   void collect(std::vector<ScanReport> reports);
 
+  /// This host's id in its acknowledgement (in-process only: one host, so a fixed one).
+  static constexpr uint32_t kSession = 1;
   StageClock clock_;
+  Eigen::Isometry3d T_body_lidar_;
   CentralOdometry odometry_;
   protocol::QuantizerParams params_;
   uint16_t seq_ = 0;

@@ -87,6 +87,28 @@ void write_pose(BitWriter& w, const Eigen::Isometry3d& T, std::string_view type,
   for (int i = 0; i < 3; ++i) w.write_f64(T.translation()[i]);
 }
 
+/// Why a 3x3 block is not a rotation (R^T R = I and det R = +1 within kRotationTolerance), or
+/// empty.
+std::string rotation_error(const Eigen::Matrix3d& R) {
+  if (!R.allFinite()) return "has a non-finite value";
+  const double off = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (!(off <= kRotationTolerance) || !(std::abs(R.determinant() - 1.0) <= kRotationTolerance)) {
+    return "rotation is not orthonormal with det +1 (|R^T R - I| = " + std::to_string(off) + ")";
+  }
+  return {};
+}
+
+/// 12 f64, row-major [R | t]: exact, so that both ends compare bit-identical extrinsics.
+void write_extrinsic(BitWriter& w, const Eigen::Isometry3d& T, std::string_view type) {
+  if (const std::string e = rotation_error(T.linear()); !e.empty()) {
+    reject(type, "T_body_lidar " + e);
+  }
+  if (!T.translation().allFinite()) reject(type, "T_body_lidar has a non-finite value");
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) w.write_f64(T.matrix()(row, col));
+  }
+}
+
 void write_motion(BitWriter& w, const PoseResponse& b) {
   if (const std::string error = motion_error(b); !error.empty()) reject("POSE_RESPONSE", error);
   w.write_u8(static_cast<uint8_t>(b.motion.size()));
@@ -180,6 +202,9 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           w.write_u8(static_cast<uint8_t>(b.params.mode));
           w.write_u8(static_cast<uint8_t>(b.params.encoding));
           w.write_u8(b.params.dither ? 1 : 0);
+          w.write_u32(b.coprocessor_session);
+          w.write_u32(b.host_session);
+          write_extrinsic(w, b.T_body_lidar, "HANDSHAKE");
         } else if constexpr (std::is_same_v<T, PoseRequest>) {
           w.write_i64(b.t_k.ns);
         } else if constexpr (std::is_same_v<T, PoseResponse>) {
@@ -205,6 +230,9 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           write_pose(w, b.T_world_body, "STATE_UPDATE", "T_world_body");
         } else if constexpr (std::is_same_v<T, Heartbeat>) {
           w.write_i64(b.t.ns);
+        } else if constexpr (std::is_same_v<T, End>) {
+          w.write_u32(b.scans_replayed);
+          w.write_u32(b.scans_fused);
         } else if constexpr (std::is_same_v<T, ScanData>) {
           if (b.codec != ScanCodec::kFloat32 && b.codec != ScanCodec::kInt8MinMax &&
               b.codec != ScanCodec::kDraco) {
@@ -324,12 +352,30 @@ bool read_prior(BodyReader& r, PoseResponse& b) {
   return true;
 }
 
+bool read_extrinsic(BodyReader& r, Eigen::Isometry3d& T) {
+  Eigen::Matrix<double, 3, 4> m;
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) {
+      if (!r.f64(m(row, col), "T_body_lidar")) return false;
+    }
+  }
+  if (!m.col(3).allFinite()) return r.fail("T_body_lidar has a non-finite value");
+  if (const std::string e = rotation_error(m.leftCols<3>()); !e.empty()) {
+    return r.fail("T_body_lidar " + e);
+  }
+  T = Eigen::Isometry3d::Identity();
+  T.matrix().topRows<3>() = m;
+  return true;
+}
+
 bool read_handshake(BodyReader& r, Handshake& out) {
   uint8_t l_p = 0, l_n = 0, l_z = 0, mode = 0, encoding = 0, dither = 0;
   QuantizerParams& p = out.params;
   if (!r.u8(l_p, "l_p") || !r.u8(l_n, "l_n") || !r.u8(l_z, "l_z") || !r.f64(p.r_max_m, "r_max_m") ||
       !r.f64(p.r_thr_m, "r_thr_m") || !r.f64(p.r_gate_m, "r_gate_m") || !r.u8(mode, "mode") ||
-      !r.u8(encoding, "encoding") || !r.u8(dither, "dither")) {
+      !r.u8(encoding, "encoding") || !r.u8(dither, "dither") ||
+      !r.u32(out.coprocessor_session, "coprocessor_session") ||
+      !r.u32(out.host_session, "host_session") || !read_extrinsic(r, out.T_body_lidar)) {
     return false;
   }
   if (dither > 1) return r.fail("dither flag " + std::to_string(dither) + " is not 0 or 1");
@@ -508,6 +554,18 @@ std::optional<Body> read_body(BodyReader& r, MessageType type, const QuantizerPa
       if (!r.stamp(b.t, "t")) return std::nullopt;
       return Body{b};
     }
+    case MessageType::kEnd: {
+      End b;
+      if (!r.u32(b.scans_replayed, "scans_replayed") || !r.u32(b.scans_fused, "scans_fused")) {
+        return std::nullopt;
+      }
+      if (b.scans_fused > b.scans_replayed) {
+        r.fail(std::to_string(b.scans_fused) + " scans fused of " +
+               std::to_string(b.scans_replayed) + " replayed");
+        return std::nullopt;
+      }
+      return Body{b};
+    }
     case MessageType::kScanData: {
       ScanData b;
       if (!read_scan_data(r, b)) return std::nullopt;
@@ -565,7 +623,7 @@ std::optional<Header> decode_header(std::span<const uint8_t> bytes, std::string*
                 std::to_string(kProtocolVersion) + ")");
   }
   if (type < static_cast<uint8_t>(MessageType::kHandshake) ||
-      type > static_cast<uint8_t>(MessageType::kScanData)) {
+      type > static_cast<uint8_t>(MessageType::kEnd)) {
     return fail("unknown message type " + std::to_string(type));
   }
   header.type = static_cast<MessageType>(type);

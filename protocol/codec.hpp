@@ -19,6 +19,8 @@ inline constexpr std::size_t kFloatMeasurementBytes = 28;
 inline constexpr uint32_t kMaxGroupMembers = (uint32_t{1} << 20) - 1;
 /// A decoded quaternion's norm may differ from 1 by at most this.
 inline constexpr double kQuaternionNormTolerance = 1e-6;
+/// HANDSHAKE's T_body_lidar: |R^T R - I| and |det R - 1| at most this.
+inline constexpr double kRotationTolerance = 1e-6;
 
 /// The outcome of decode(): a message, or an error naming the problem (message empty).
 struct DecodeResult {

@@ -1,5 +1,8 @@
 #include "protocol/messages.hpp"
 
+#include <fmt/format.h>
+
+#include <cmath>
 #include <type_traits>
 
 namespace qlio::protocol {
@@ -27,6 +30,8 @@ std::string_view to_string(MessageType type) {
       return "HEARTBEAT";
     case MessageType::kScanData:
       return "SCAN_DATA";
+    case MessageType::kEnd:
+      return "END";
   }
   return "UNKNOWN";
 }
@@ -43,6 +48,15 @@ std::string_view to_string(ScanCodec codec) {
   return "unknown";
 }
 
+std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Isometry3d& theirs) {
+  constexpr double kExtrinsicTolerance = 1e-9;
+  const double dt_m = (ours.translation() - theirs.translation()).norm();
+  const double dr_rad =
+      Eigen::AngleAxisd(ours.linear().transpose() * theirs.linear()).angle();
+  if (dt_m <= kExtrinsicTolerance && dr_rad <= kExtrinsicTolerance) return {};
+  return fmt::format("by {:.1f} mm and {:.3f} deg", 1e3 * dt_m, dr_rad * 180.0 / M_PI);
+}
+
 MessageType type_of(const Body& body) {
   return std::visit(
       [](const auto& b) {
@@ -54,6 +68,7 @@ MessageType type_of(const Body& body) {
         if constexpr (std::is_same_v<T, StateUpdate>) return MessageType::kStateUpdate;
         if constexpr (std::is_same_v<T, Heartbeat>) return MessageType::kHeartbeat;
         if constexpr (std::is_same_v<T, ScanData>) return MessageType::kScanData;
+        if constexpr (std::is_same_v<T, End>) return MessageType::kEnd;
       },
       body);
 }

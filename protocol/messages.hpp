@@ -16,10 +16,12 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 5;  ///< 2: POSE_RESPONSE carries intra-scan motion;
+inline constexpr uint8_t kProtocolVersion = 6;  ///< 2: POSE_RESPONSE carries intra-scan motion;
                                                 ///< 3: HANDSHAKE carries the residual gate;
                                                 ///< 4: POSE_RESPONSE carries the prior's spread;
-                                                ///< 5: HANDSHAKE carries the residual dither
+                                                ///< 5: HANDSHAKE carries the residual dither;
+                                                ///< 6: HANDSHAKE carries the sessions and the
+                                                ///< LiDAR extrinsic; END
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -29,6 +31,7 @@ enum class MessageType : uint8_t {
   kStateUpdate = 5,
   kHeartbeat = 6,
   kScanData = 7,  ///< a whole (compressed) scan, for the centralized baselines
+  kEnd = 8,       ///< the co-processor ended the run; the host acknowledges (the daemons)
 };
 
 std::string_view to_string(MessageType type);
@@ -90,9 +93,20 @@ struct Header {
   bool operator==(const Header&) const = default;
 };
 
+/// Co-processor -> host, and back as the host's acknowledgement. Besides the quantizer it carries
+/// what lets each end tell that the other is the one peer it should be talking to, running the
+/// same sensor set-up: the co-processor's session (a random id per run, echoed in the ack), the
+/// acknowledging host's session (0 in the co-processor's HANDSHAKE), and the sender's LiDAR
+/// extrinsic (both ends use it: the co-processor to build the map, the host in its Jacobians).
 struct Handshake {
   QuantizerParams params;
-  bool operator==(const Handshake&) const = default;
+  uint32_t coprocessor_session = 0;
+  uint32_t host_session = 0;  ///< 0: sent by the co-processor; else the acknowledging host's id
+  Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
+  bool operator==(const Handshake& o) const {
+    return params == o.params && coprocessor_session == o.coprocessor_session &&
+           host_session == o.host_session && T_body_lidar.matrix() == o.T_body_lidar.matrix();
+  }
 };
 
 /// Co-processor -> host: scan k ended at t_k; send the relative pose.
@@ -176,6 +190,15 @@ struct Heartbeat {
   bool operator==(const Heartbeat&) const = default;
 };
 
+/// Co-processor -> host when its run ended normally, and the host's echo as the acknowledgement:
+/// neither a serial line nor a CAN bus says that a peer went away, so a host that sees no END
+/// knows that its co-processor did not finish.
+struct End {
+  uint32_t scans_replayed = 0;  ///< LiDAR scans the co-processor took from its source
+  uint32_t scans_fused = 0;     ///< of those, scans whose STATE_UPDATE came back
+  bool operator==(const End&) const = default;
+};
+
 enum class ScanCodec : uint8_t {
   kFloat32 = 0,     ///< x, y, z, t as float32 per point (central float baseline)
   kInt8MinMax = 1,  ///< per-axis min-max INT8 (paper's Mid-INT(8))
@@ -194,12 +217,17 @@ struct ScanData {
 };
 
 using Body = std::variant<Handshake, PoseRequest, PoseResponse, Measurements, StateUpdate,
-                          Heartbeat, ScanData>;
+                          Heartbeat, ScanData, End>;
 
 struct Message {
   Header header;
   Body body;
 };
+
+/// How far `theirs` lies from `ours` ("by 12.0 mm and 0.500 deg"), or empty when the two agree
+/// to kExtrinsicTolerance (1e-9 m, 1e-9 rad): both ends parse one profile into identical values,
+/// so any larger difference means two profiles.
+std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Isometry3d& theirs);
 
 /// The type a body carries.
 MessageType type_of(const Body& body);

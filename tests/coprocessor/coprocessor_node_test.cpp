@@ -196,7 +196,14 @@ class CoprocessorRoom : public ::testing::Test {
 
   const protocol::QuantizerParams& params() const { return config_.quantizer; }
 
-  Bytes ack() const { return host_message(protocol::Handshake{params()}, 0, params()); }
+  /// The host's acknowledgement of config_'s HANDSHAKE: its session echoed, the host's own.
+  Bytes ack(const protocol::QuantizerParams& params, uint32_t host_session = kHostSession) const {
+    return host_message(
+        protocol::Handshake{params, config_.session, host_session, config_.T_body_lidar}, 0,
+        params);
+  }
+  Bytes ack() const { return ack(params()); }
+  static constexpr uint32_t kHostSession = 0x5eed;
 
   protocol::PoseResponse response1() const {
     protocol::PoseResponse r;
@@ -312,6 +319,61 @@ TEST_F(CoprocessorRoom, HandshakeCarriesTheConfiguredParameters) {
   EXPECT_FALSE(node.linked());
 }
 
+TEST_F(CoprocessorRoom, HandshakeCarriesTheSessionAndTheExtrinsic) {
+  config_.session = 0xa1b2c3d4;
+  Coprocessor node(config_);
+  const auto hs = std::get<protocol::Handshake>(decoded(node.handshake(), params()).body);
+  EXPECT_EQ(hs.coprocessor_session, 0xa1b2c3d4u);
+  EXPECT_EQ(hs.host_session, 0u) << "0 marks the co-processor's own HANDSHAKE";
+  EXPECT_EQ(hs.T_body_lidar.matrix(), config_.T_body_lidar.matrix()) << "exact on the wire";
+  EXPECT_FALSE(config_.T_body_lidar.isApprox(Eigen::Isometry3d::Identity())) << "a real test";
+}
+
+TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConflicts) {
+  config_.session = 0x1111;
+  const auto conflict_of = [&](const std::vector<Bytes>& messages) {
+    Coprocessor node(config_);
+    for (const Bytes& b : messages) EXPECT_TRUE(node.on_message(b).empty());
+    return std::pair{node.conflict(), node.linked()};
+  };
+  // The host's ack of this session links, without conflict.
+  EXPECT_EQ(conflict_of({ack()}), std::pair(std::string(), true));
+  EXPECT_EQ(conflict_of({ack(), ack()}), std::pair(std::string(), true)) << "a retry's ack";
+
+  // Another co-processor's own HANDSHAKE (host session 0) on the link.
+  protocol::Handshake other_cop{params(), 0x2222, 0, config_.T_body_lidar};
+  auto [why, linked] = conflict_of({host_message(other_cop, 0, params())});
+  EXPECT_FALSE(linked);
+  EXPECT_NE(why.find("session 00002222 (ours: 00001111): a second co-processor"),
+            std::string::npos)
+      << why;
+
+  // The host acknowledging another co-processor's session.
+  protocol::Handshake theirs{params(), 0x2222, kHostSession, config_.T_body_lidar};
+  std::tie(why, linked) = conflict_of({host_message(theirs, 0, params())});
+  EXPECT_FALSE(linked);
+  EXPECT_NE(why.find("acknowledged co-processor session 00002222, not ours (00001111)"),
+            std::string::npos)
+      << why;
+
+  // Two hosts acknowledging: the first links, the second is the conflict.
+  std::tie(why, linked) = conflict_of({ack(params(), 0xaaaa), ack(params(), 0xbbbb)});
+  EXPECT_TRUE(linked);
+  EXPECT_NE(why.find("host sessions 0000aaaa and 0000bbbb): two hosts"), std::string::npos)
+      << why;
+
+  // A host whose LiDAR extrinsic differs by 12 mm along x and 0.5 deg about z.
+  Eigen::Isometry3d T_other = config_.T_body_lidar;
+  T_other.translation().x() += 0.012;
+  T_other.linear() = T_other.linear() * Eigen::AngleAxisd(0.5 * M_PI / 180.0,
+                                                          Eigen::Vector3d::UnitZ()).matrix();
+  protocol::Handshake moved{params(), 0x1111, kHostSession, T_other};
+  std::tie(why, linked) = conflict_of({host_message(moved, 0, params())});
+  EXPECT_FALSE(linked);
+  EXPECT_NE(why.find("T_body_lidar differs from ours by 12.0 mm and 0.500 deg"), std::string::npos)
+      << why;
+}
+
 TEST_F(CoprocessorRoom, NothingIsSentBeforeTheAckAndOtherParametersAreRejected) {
   Coprocessor node(config_);
   EXPECT_TRUE(node.on_scan(scan1_).empty());
@@ -321,7 +383,7 @@ TEST_F(CoprocessorRoom, NothingIsSentBeforeTheAckAndOtherParametersAreRejected) 
 
   protocol::QuantizerParams other = params();
   other.l_z = 3;
-  EXPECT_TRUE(node.on_message(host_message(protocol::Handshake{other}, 0, params())).empty());
+  EXPECT_TRUE(node.on_message(ack(other)).empty());
   EXPECT_EQ(node.rejected_messages(), 1);
   EXPECT_NE(node.last_error().find("quantizer parameters"), std::string::npos) << node.last_error();
   EXPECT_FALSE(node.linked());
@@ -1180,7 +1242,8 @@ TEST(CoprocessorScanCodec, SendsOneScanDataWithThePreprocessedPoints) {
   config.mode = FrontEndMode::kScanCodec;
   config.scan_codec.codec = protocol::ScanCodec::kFloat32;
   Coprocessor node(config);
-  node.on_message(host_message(protocol::Handshake{config.quantizer}, 0, config.quantizer));
+  node.on_message(host_message(protocol::Handshake{config.quantizer, config.session, 9}, 0,
+                               config.quantizer));
   ASSERT_TRUE(node.linked());
 
   // A scan stored out of time order, with no-returns, blind and far points.

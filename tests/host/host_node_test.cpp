@@ -153,7 +153,13 @@ class HostNodeFlow : public ::testing::Test {
     params_.r_thr_m = 0.08;
   }
 
-  Bytes handshake() const { return coprocessor_message(protocol::Handshake{params_}, 0, params_); }
+  /// A co-processor's HANDSHAKE with these parameters, this session and config_'s extrinsic.
+  Bytes handshake(const protocol::QuantizerParams& params, uint32_t session = kSession) const {
+    return coprocessor_message(protocol::Handshake{params, session, 0, config_.T_body_lidar}, 0,
+                               params);
+  }
+  Bytes handshake() const { return handshake(params_); }
+  static constexpr uint32_t kSession = 0xc0ffee;
 
   /// Feeds IMU samples [from, to] and returns everything the node sent.
   std::vector<Bytes> feed(HostNode& node, int from, int to) {
@@ -263,10 +269,63 @@ TEST_F(HostNodeFlow, HandshakeIsAcknowledgedOnceTheImuIsInitialized) {
   protocol::QuantizerParams other = params_;
   other.l_z = 4;
   const std::vector<Bytes> out =
-      node.on_message(coprocessor_message(protocol::Handshake{other}, 0, other));
+      node.on_message(handshake(other));
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(std::get<protocol::Handshake>(decoded(out[0], other).body).params, other);
   EXPECT_TRUE(feed(node, 60, 65).empty());
+}
+
+TEST_F(HostNodeFlow, TheAcknowledgementCarriesBothSessionsAndTheHostsExtrinsic) {
+  config_.session = 0xfeed;
+  HostNode node(config_);
+  node.on_message(handshake());
+  const std::vector<Bytes> out = feed(node, 0, 100);
+  ASSERT_EQ(out.size(), 1u);
+  const auto ack = std::get<protocol::Handshake>(decoded(out[0], params_).body);
+  EXPECT_EQ(ack.coprocessor_session, kSession);
+  EXPECT_EQ(ack.host_session, 0xfeedu);
+  EXPECT_EQ(ack.T_body_lidar.matrix(), config_.T_body_lidar.matrix());
+  EXPECT_TRUE(node.conflict().empty());
+  config_.session = 0;
+  EXPECT_THROW(HostNode{config_}, std::invalid_argument) << "0 marks a co-processor";
+}
+
+TEST_F(HostNodeFlow, HandshakesShowingASecondNodeOrAnotherSetUpAreConflicts) {
+  config_.session = 0xfeed;
+  {  // A second co-processor session: not acknowledged, and the node answers nothing more.
+    HostNode node(config_);
+    node.on_message(handshake());
+    ASSERT_EQ(feed(node, 0, 100).size(), 1u);
+    EXPECT_TRUE(node.on_message(handshake(params_, 0xbad)).empty());
+    EXPECT_NE(node.conflict().find("session 00000bad while session 00c0ffee runs: two "
+                                   "co-processors"),
+              std::string::npos)
+        << node.conflict();
+    EXPECT_TRUE(node.on_message(handshake()).empty()) << "nothing more once in conflict";
+  }
+  {  // Another host's acknowledgement on the link.
+    HostNode node(config_);
+    const Bytes other_ack = coprocessor_message(
+        protocol::Handshake{params_, kSession, 0xbeef, config_.T_body_lidar}, 0, params_);
+    EXPECT_TRUE(node.on_message(other_ack).empty());
+    EXPECT_NE(node.conflict().find("host session 0000beef; ours: 0000feed"), std::string::npos)
+        << node.conflict();
+  }
+  {  // A co-processor with another LiDAR extrinsic: acknowledged with ours, so it names it too.
+    HostNode node(config_);
+    Eigen::Isometry3d T_other = config_.T_body_lidar;
+    T_other.translation().z() -= 0.25;
+    const std::vector<Bytes> out = node.on_message(
+        coprocessor_message(protocol::Handshake{params_, kSession, 0, T_other}, 0, params_));
+    ASSERT_EQ(out.size(), 1u) << "acknowledged before the IMU is up: the run cannot go on";
+    const auto ack = std::get<protocol::Handshake>(decoded(out[0], params_).body);
+    EXPECT_EQ(ack.T_body_lidar.matrix(), config_.T_body_lidar.matrix());
+    EXPECT_NE(node.conflict().find("T_body_lidar differs from this host's by 250.0 mm and 0.000 "
+                                   "deg"),
+              std::string::npos)
+        << node.conflict();
+    EXPECT_TRUE(feed(node, 0, 100).empty()) << "no second acknowledgement";
+  }
 }
 
 TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {

@@ -94,7 +94,7 @@ struct Sent {
 };
 
 /// HANDSHAKE, POSE_REQUEST, POSE_RESPONSE, MEASUREMENTS (worked example), STATE_UPDATE,
-/// HEARTBEAT, SCAN_DATA, in the order a split run sends them.
+/// HEARTBEAT, SCAN_DATA, END, in the order a split run sends them.
 std::vector<Sent> conversation() {
   const protocol::QuantizerParams params = example_params();
   auto encode = [&](protocol::Body body, uint16_t seq, uint32_t scan_id) {
@@ -123,13 +123,16 @@ std::vector<Sent> conversation() {
   scan.codec = protocol::ScanCodec::kInt8MinMax;
   scan.payload = {0xCA, 0xFE, 0x00, 0x01};
   return {
-      {encode(protocol::Handshake{params}, 1, 0), true},
+      {encode(protocol::Handshake{params, 0xC0DE0001, 0, yaw_pose(kYawRad, {0.25, 0.0, -0.5})}, 1,
+              0),
+       true},
       {encode(protocol::PoseRequest{common::Stamp::from_ns(kTkNs)}, 2, 7), true},
       {encode(response, 11, 7), false},
       {encode(example_measurements(), 0x0102, 7), true},
       {encode(state, 12, 7), false},
       {encode(protocol::Heartbeat{common::Stamp::from_ns(kTkNs + 5)}, 3, 0), true},
       {encode(scan, 4, 8), true},
+      {encode(protocol::End{200, 198}, 5, 0), true},
   };
 }
 
@@ -149,6 +152,11 @@ const std::vector<std::string> kFields = {
     "qlio.handshake.r_gate_m",
     "qlio.handshake.mode",
     "qlio.handshake.encoding",
+    "qlio.handshake.coprocessor_session",
+    "qlio.handshake.host_session",
+    "qlio.handshake.T_body_lidar",
+    "qlio.end.scans_replayed",
+    "qlio.end.scans_fused",
     "qlio.pose.q_w",
     "qlio.pose.q_x",
     "qlio.pose.q_y",
@@ -183,14 +191,14 @@ const std::vector<std::string> kFields = {
     "frame.number",
 };
 
-/// Every field of the conversation's seven messages, in order.
+/// Every field of the conversation's eight messages, in order.
 void expect_conversation(const std::vector<Record>& r, bool members_shown) {
-  ASSERT_EQ(r.size(), 7u);
-  const char* types[] = {"1", "2", "3", "4", "5", "6", "7"};
-  const char* seqs[] = {"1", "2", "11", "258", "12", "3", "4"};
-  const char* scans[] = {"0", "7", "7", "7", "7", "0", "8"};
+  ASSERT_EQ(r.size(), 8u);
+  const char* types[] = {"1", "2", "3", "4", "5", "6", "7", "8"};
+  const char* seqs[] = {"1", "2", "11", "258", "12", "3", "4", "5"};
+  const char* scans[] = {"0", "7", "7", "7", "7", "0", "8", "0"};
   const char* names[] = {"HANDSHAKE",    "POSE_REQUEST", "POSE_RESPONSE", "MEASUREMENTS",
-                         "STATE_UPDATE", "HEARTBEAT",    "SCAN_DATA"};
+                         "STATE_UPDATE", "HEARTBEAT",    "SCAN_DATA",     "END"};
   for (std::size_t i = 0; i < r.size(); ++i) {
     SCOPED_TRACE(names[i]);
     EXPECT_EQ(r[i].at("qlio.version"), std::to_string(protocol::kProtocolVersion));
@@ -210,6 +218,20 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(number(r[0], "qlio.handshake.r_gate_m"), 0.25);
   EXPECT_EQ(r[0].at("qlio.handshake.mode"), "1");
   EXPECT_EQ(r[0].at("qlio.handshake.encoding"), "0");
+  EXPECT_EQ(r[0].at("qlio.handshake.coprocessor_session"), "0xc0de0001");
+  EXPECT_EQ(r[0].at("qlio.handshake.host_session"), "0x00000000");
+  // [R | t] row-major of a yaw of 0.3 rad: cos, -sin, 0, t_x, sin, cos, 0, t_y, 0, 0, 1, t_z.
+  const std::string extrinsic = r[0].at("qlio.handshake.T_body_lidar");
+  std::vector<double> entries;
+  for (std::size_t at = 0; at < extrinsic.size();) {
+    const std::size_t comma = std::min(extrinsic.find(',', at), extrinsic.size());
+    entries.push_back(std::stod(extrinsic.substr(at, comma - at)));
+    at = comma + 1;
+  }
+  const double c = std::cos(kYawRad), sn = std::sin(kYawRad);
+  const std::vector<double> expected = {c, -sn, 0, 0.25, sn, c, 0, 0, 0, 0, 1, -0.5};
+  ASSERT_EQ(entries.size(), expected.size()) << extrinsic;
+  for (std::size_t i = 0; i < expected.size(); ++i) EXPECT_NEAR(entries[i], expected[i], 1e-12);
   // POSE_REQUEST
   EXPECT_EQ(r[1].at("qlio.t_k"), std::to_string(kTkNs));
   // POSE_RESPONSE: a yaw of 0.3 rad is q = (cos 0.15, 0, 0, sin 0.15); the second pose identity.
@@ -258,6 +280,9 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[6].at("qlio.scan.codec"), "1");
   EXPECT_EQ(r[6].at("qlio.scan.payload_length"), "4");
   EXPECT_EQ(r[6].at("qlio.scan.payload"), "cafe0001");
+  // END
+  EXPECT_EQ(r[7].at("qlio.end.scans_replayed"), "200");
+  EXPECT_EQ(r[7].at("qlio.end.scans_fused"), "198");
 }
 
 /// The conversation over classic ISO-TP (co-processor 0x7E0, host 0x7E8) with flow control.
@@ -439,8 +464,9 @@ TEST(DissectorUart, DecodesCobsChecksCrcAndShowsTheMessages) {
     fields.push_back(f);
   }
   std::vector<Record> r = dissect(scratch, capture.path, fields, "");
-  ASSERT_EQ(r.size(), 8u);
   const std::vector<Sent> sent = conversation();
+  const std::size_t n = sent.size();  // the conversation, then a corrupt copy of MEASUREMENTS
+  ASSERT_EQ(r.size(), n + 1);
   for (std::size_t i = 0; i < r.size(); ++i) {
     SCOPED_TRACE("packet " + std::to_string(i));
     EXPECT_EQ(r[i].at("qlio_link.version"), "1");
@@ -449,15 +475,15 @@ TEST(DissectorUart, DecodesCobsChecksCrcAndShowsTheMessages) {
     EXPECT_EQ(r[i].at("qlio_link.flags.crc_ok"), capture.crc_ok[i] ? "1" : "0");
     EXPECT_EQ(r[i].at("qlio_link.flags.altered"), capture.crc_ok[i] ? "0" : "1");
   }
-  for (std::size_t i = 0; i < 7; ++i) {
+  for (std::size_t i = 0; i < n; ++i) {
     EXPECT_EQ(r[i].at("qlio_link.direction"), sent[i].from_coprocessor ? "0" : "1") << i;
     EXPECT_EQ(r[i].at("qlio_link.payload_length"), std::to_string(sent[i].bytes.size())) << i;
     EXPECT_EQ(r[i].at("qlio_link.length"),
               std::to_string(test::reference_uart_frame(sent[i].bytes).size()))
         << i;
   }
-  EXPECT_EQ(r[7].at("_ws.expert.message"), "CRC-32C mismatch");
-  EXPECT_EQ(r[7].at("qlio.type"), "4");  // still dissected, flagged
+  EXPECT_EQ(r[n].at("_ws.expert.message"), "CRC-32C mismatch");
+  EXPECT_EQ(r[n].at("qlio.type"), "4");  // still dissected, flagged
   r.pop_back();
   expect_conversation(r, false);
 }

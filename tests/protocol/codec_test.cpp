@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x05, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v5, MEASUREMENTS, seq, scan 7
+    0x06, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v6, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x05, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x06, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -82,26 +82,40 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   p.mode = RqMode::kResidualVector;
   p.encoding = MeasurementEncoding::kFloat32;
   p.r_gate_m = 0.1;
-  const Bytes bytes = encode(make(Handshake{p}, 1, 0), {});
-  EXPECT_EQ(bytes, (Bytes{0x05, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
-                          0x0C, 0x03, 0x02,                                // l_p l_n l_z
-                          0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
-                          0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
-                          0x3F, 0xB9, 0x99, 0x99, 0x99, 0x99, 0x99, 0x9A,  // gate 0.1
-                          0x01, 0x01, 0x00}));                             // mode, encoding, dither
+  Handshake hs{p, 0x01020304, 0xA0B0C0D0, Eigen::Isometry3d::Identity()};
+  hs.T_body_lidar.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
+  hs.T_body_lidar.translation() = Eigen::Vector3d(0.05, -0.5, 0.125);
+  const Bytes bytes = encode(make(hs, 1, 0), {});
+  ASSERT_EQ(bytes.size(), 8u + 30u + 8u + 96u);
+  EXPECT_EQ(Bytes(bytes.begin(), bytes.begin() + 46),
+            (Bytes{0x06, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+                   0x0C, 0x03, 0x02,                                // l_p l_n l_z
+                   0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
+                   0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
+                   0x3F, 0xB9, 0x99, 0x99, 0x99, 0x99, 0x99, 0x9A,  // gate 0.1
+                   0x01, 0x01, 0x00,                                // mode, encoding, dither
+                   0x01, 0x02, 0x03, 0x04,                          // co-processor session
+                   0xA0, 0xB0, 0xC0, 0xD0}));                       // host session
+  // T_body_lidar: 12 f64, row-major [R | t].
+  BitReader extrinsic(std::span<const uint8_t>(bytes).subspan(46));
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 4; ++col) {
+      EXPECT_EQ(*extrinsic.read_f64(), hs.T_body_lidar.matrix()(row, col)) << row << col;
+    }
+  }
   const DecodeResult r = decode(bytes, QuantizerParams{});
   ASSERT_TRUE(r) << r.error;
-  EXPECT_EQ(std::get<Handshake>(r.message->body).params, p);
+  EXPECT_EQ(std::get<Handshake>(r.message->body), hs) << "exact, the extrinsic included";
 
   QuantizerParams dithered;  // kNormal
   dithered.dither = true;
   Bytes with_dither = encode(make(Handshake{dithered}, 1, 0), {});
-  ASSERT_EQ(with_dither.size(), 8u + 30u);
-  EXPECT_EQ(with_dither.back(), 0x01);
+  ASSERT_EQ(with_dither.size(), 8u + 30u + 8u + 96u);
+  EXPECT_EQ(with_dither[8 + 29], 0x01);
   const DecodeResult d = decode(with_dither, QuantizerParams{});
   ASSERT_TRUE(d) << d.error;
   EXPECT_EQ(std::get<Handshake>(d.message->body).params, dithered);
-  with_dither.back() = 2;
+  with_dither[8 + 29] = 2;
   EXPECT_EQ(decode_error(with_dither, {}), "HANDSHAKE: dither flag 2 is not 0 or 1");
   dithered.mode = RqMode::kResidualVector;  // the dither needs the signed residual
   EXPECT_THROW(encode(make(Handshake{dithered}, 1, 0), {}), std::invalid_argument);
@@ -148,7 +162,8 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
     std::size_t size;
   };
   const Case cases[] = {
-      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 3},
+      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 3 + 8 + 96},
+      {make(End{200, 198}), {}, 8 + 8},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
       {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 21 * 4},
       {make(PoseResponse{}), {}, 8 + 16 + 2 * 56 + 1 + 1},
@@ -195,6 +210,7 @@ TEST(Codec, EveryTruncationAndEveryAppendedByteIsRejected) {
   with_motion.prior_pose_sqrt_cov = Matrix6f::Identity();
   const std::pair<Message, QuantizerParams> cases[] = {
       {make(Handshake{}), {}},
+      {make(End{7, 7}), {}},
       {make(PoseRequest{common::Stamp{1}}), {}},
       {make(PoseResponse{}), {}},
       {make(with_motion), {}},
@@ -239,16 +255,18 @@ TEST(Codec, TruncationErrorsNameTheField) {
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
   bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 5)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 6)");
   bytes[0] = 2;  // version 2 had no residual gate in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 5)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 6)");
   bytes[0] = 3;  // version 3 had no prior spread in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 5)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 6)");
   bytes[0] = 4;  // version 4 had no dither flag in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 5)");
-  bytes[0] = 6;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 6 (expected 5)");
-  for (uint8_t type : {0, 8, 255}) {
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 6)");
+  bytes[0] = 5;  // version 5 had no sessions nor extrinsic in HANDSHAKE, and no END
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 5 (expected 6)");
+  bytes[0] = 7;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 7 (expected 6)");
+  for (uint8_t type : {0, 9, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;
     EXPECT_EQ(decode_error(bytes, tiny_params()), "unknown message type " + std::to_string(type));
@@ -468,6 +486,21 @@ TEST(Codec, RejectsBadScanDataAndHandshake) {
     b[p.at] = p.value;
     EXPECT_THAT(decode_error(b, {}), HasSubstr(p.field));
   }
+  // T_body_lidar at byte 46: R(0,0) 1.0 -> 2.0 is no rotation; t_x NaN.
+  b = hs;
+  b[46] = 0x40;
+  b[47] = 0x00;
+  EXPECT_THAT(decode_error(b, {}), HasSubstr("HANDSHAKE: T_body_lidar rotation is not orthonormal"));
+  b = hs;
+  for (int i = 0; i < 8; ++i) b[46 + 3 * 8 + i] = 0xFF;
+  EXPECT_EQ(decode_error(b, {}), "HANDSHAKE: T_body_lidar has a non-finite value");
+  Handshake bad_extrinsic;
+  bad_extrinsic.T_body_lidar.linear() *= 1.01;
+  EXPECT_THROW(encode(make(bad_extrinsic), {}), std::invalid_argument);
+
+  b = encode(make(End{3, 3}), {});
+  b[15] = 4;  // scans_fused 4 of 3
+  EXPECT_EQ(decode_error(b, {}), "END: 4 scans fused of 3 replayed");
 }
 
 TEST(Codec, DecodeRejectsInvalidParamsForMeasurements) {

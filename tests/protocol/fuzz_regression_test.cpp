@@ -13,7 +13,7 @@ namespace {
 
 TEST(DecodeFuzzRegression, SeedsSatisfyThePropertyAndDecode) {
   const auto seeds = fuzz::seed_messages();
-  ASSERT_EQ(seeds.size(), 14u);
+  ASSERT_EQ(seeds.size(), 16u);
   for (const auto& seed : seeds) {
     std::size_t decoded = 0;
     EXPECT_EQ(fuzz::check_input_all(seed, &decoded), "");
