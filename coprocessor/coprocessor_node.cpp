@@ -186,10 +186,18 @@ std::vector<Bytes> Coprocessor::on_message(std::span<const uint8_t> bytes) {
       return p.scan_id == message.header.scan_id && p.scan.end == pose->t_k && !p.pose;
     });
     if (it == pending_.end()) {
+      if (last_answered_id_ && message.header.scan_id <= *last_answered_id_) {
+        // The host answers each request once and in order: a second answer is a second host.
+        set_conflict(fmt::format(
+            "a second POSE_RESPONSE for scan {} (answered up to scan {}): a second host answers "
+            "on this link",
+            message.header.scan_id, *last_answered_id_));
+      }
       reject(
           fmt::format("co-processor: POSE_RESPONSE for unknown scan {}", message.header.scan_id));
       return {};
     }
+    last_answered_id_ = it->scan_id;
     // The host answers in order: it is done with every earlier scan.
     const uint32_t scan_id = it->scan_id;
     while (pending_.front().scan_id != scan_id) {

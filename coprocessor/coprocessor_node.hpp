@@ -132,8 +132,9 @@ class Coprocessor {
   void abandon_pending();
 
   bool linked() const { return linked_; }
-  /// Why this link cannot run, once an acknowledgement showed it (a second co-processor or a
-  /// second host on the link, or a host whose LiDAR extrinsic differs); empty while none did.
+  /// Why this link cannot run, once the host's messages showed it (an acknowledgement of a
+  /// second co-processor or from a second host, a second answer to one POSE_REQUEST, or a host
+  /// whose LiDAR extrinsic differs); empty while none did.
   /// The first such finding stays; the driver ends the run on it.
   const std::string& conflict() const { return conflict_; }
   int64_t scans_before_link() const { return scans_before_link_; }
@@ -182,6 +183,7 @@ class Coprocessor {
   PlaneAssociator associator_;
   bool linked_ = false;
   std::optional<uint32_t> host_session_;  ///< of the first acknowledgement
+  std::optional<uint32_t> last_answered_id_;  ///< the last scan a POSE_RESPONSE answered
   std::string conflict_;
   uint16_t seq_ = 0;
   uint32_t next_scan_id_ = 1;

@@ -119,7 +119,7 @@ void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
   if (decode_end(bytes)) {  // the host's echo of our END
     if (ending_ && !finished_) {
       end_acknowledged_ = true;
-      finish(false);
+      finish_when_end_sent();
     }
     return;
   }
@@ -282,13 +282,24 @@ void CoprocessorDaemon::send_end() {
     return;
   }
   ++ends_sent_;
+  ++ends_in_flight_;
   link_.send(encode_end(ping_seq_++, {static_cast<uint32_t>(scans_replayed_),
-                                      static_cast<uint32_t>(scans_fused_)}));
+                                      static_cast<uint32_t>(scans_fused_)}),
+             [this](std::error_code) {
+               --ends_in_flight_;
+               if (end_acknowledged_) finish_when_end_sent();
+             });
   end_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
       std::chrono::duration<double>(config_.ping_timeout_s)));
   end_timer_.async_wait([this](const boost::system::error_code& ec) {
     if (!ec) send_end();
   });
+}
+
+void CoprocessorDaemon::finish_when_end_sent() {
+  // A paced line completes a send after its wire time: the echo can come back before that, and
+  // closing then would cut our END short.
+  if (ends_in_flight_ == 0 && !finished_) finish(false);
 }
 
 void CoprocessorDaemon::finish(bool timed_out) {

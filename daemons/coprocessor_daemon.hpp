@@ -120,6 +120,7 @@ class CoprocessorDaemon {
   /// A normal end: END to the host, finish() on its echo (or after config.end_tries).
   void end_run();
   void send_end();
+  void finish_when_end_sent();
   void finish(bool timed_out);
 
   DaemonLink link_;
@@ -144,6 +145,7 @@ class CoprocessorDaemon {
   boost::asio::steady_timer end_timer_;
   bool ending_ = false, end_acknowledged_ = false;
   uint64_t ends_sent_ = 0;
+  int ends_in_flight_ = 0;  ///< END sends not yet completed
   ClockOffsetEstimator clock_;
   std::optional<double> ping_sent_s_;  ///< our replay clock when the outstanding ping left
   uint16_t ping_seq_ = 0;

@@ -62,7 +62,8 @@ HostDaemon::HostDaemon(boost::asio::io_context& io, link::Transport& transport,
       config_(std::move(config)),
       node_(config_.node,
             [this] { return std::chrono::duration<double>(SteadyClock::now() - epoch_).count(); }),
-      replay_(io, source, ReplayKind::kImu, config_.replay) {}
+      replay_(io, source, ReplayKind::kImu, config_.replay),
+      linger_timer_(io) {}
 
 void HostDaemon::start(DoneHandler on_done) {
   on_done_ = std::move(on_done);
@@ -91,19 +92,29 @@ void HostDaemon::on_message(const link::Bytes& bytes) {
   if (!replay_started_ && h && h->type == protocol::MessageType::kHandshake) start_replay();
   std::vector<link::Bytes> out = node_.on_message(bytes);
   collect_reports();
-  if (!node_.conflict().empty()) {  // a second node on the link, or another set-up
-    // What the node still says (the acknowledgement naming our extrinsic) goes out first.
-    link_.send_all(std::move(out), [this](std::error_code) { finish(false); });
-    return;
-  }
   link_.send_all(std::move(out));
+  // A second node on the link, or another set-up: what the node still said (the
+  // acknowledgement naming our extrinsic) gets its time on the link, then the run ends.
+  if (!node_.conflict().empty()) finish_after_linger();
+}
+
+void HostDaemon::finish_after_linger() {
+  if (lingering_) return;
+  lingering_ = true;
+  linger_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
+      std::chrono::duration<double>(config_.end_linger_s)));
+  linger_timer_.async_wait([this](const boost::system::error_code& ec) {
+    if (!ec) finish(false);
+  });
 }
 
 void HostDaemon::on_end(const protocol::End& end) {
-  if (!replay_started_ || coprocessor_end_) return;  // not ours to answer, or answered
-  coprocessor_end_ = end;
-  // The echo tells the co-processor it may close; the run ends once it went.
-  link_.send(encode_end(0, end), [this](std::error_code) { finish(false); });
+  if (!replay_started_) return;  // not a co-processor we run with
+  // The echo tells the co-processor it may close; a repeated END (our echo was lost) is echoed
+  // again, and the run ends end_linger_s after the first.
+  link_.send(encode_end(0, end));
+  if (!coprocessor_end_) coprocessor_end_ = end;
+  finish_after_linger();
 }
 
 void HostDaemon::start_replay() {
@@ -125,6 +136,7 @@ void HostDaemon::finish(bool timed_out) {
   if (finished_) return;
   finished_ = true;
   timed_out_ = timed_out;
+  linger_timer_.cancel();
   replay_.stop();
   collect_reports();
   link_.close();

@@ -30,6 +30,11 @@ struct HostDaemonConfig {
   /// The run normally ends earlier, on the co-processor's END; this covers the co-processor's
   /// own drain (CoprocessorDaemonConfig.drain_timeout_s, 5 s) and its END retries (3 x 1 s).
   double drain_timeout_s = 10.0;
+  /// After echoing the co-processor's END (or answering a HANDSHAKE that showed a conflict):
+  /// how long the link stays open before the run ends [s]. A send completes when the transport took it, while the link emulator or a kernel
+  /// queue still holds it for its wire time; closing at once could lose the echo. An END that
+  /// comes again meanwhile (the echo was lost) is echoed again.
+  double end_linger_s = 0.5;
 };
 
 struct HostDaemonReport : DaemonLinkReport {
@@ -76,6 +81,8 @@ class HostDaemon {
  private:
   void on_message(const link::Bytes& bytes);
   void on_end(const protocol::End& end);
+  /// Ends the run config.end_linger_s from now (once), so that what was just sent arrives.
+  void finish_after_linger();
   void start_replay();
   void collect_reports();
   void finish(bool timed_out);
@@ -90,6 +97,8 @@ class HostDaemon {
   bool replay_started_ = false;
   uint64_t pings_answered_ = 0;
   std::optional<protocol::End> coprocessor_end_;
+  boost::asio::steady_timer linger_timer_;
+  bool lingering_ = false;
   bool finished_ = false, timed_out_ = false;
 };
 

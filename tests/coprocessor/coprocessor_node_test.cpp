@@ -374,6 +374,20 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
       << why;
 }
 
+TEST_F(CoprocessorRoom, ASecondAnswerToOneRequestIsASecondHost) {
+  Coprocessor node(config_);
+  node.on_message(ack());
+  ASSERT_EQ(node.on_scan(scan1_).size(), 1u);
+  ASSERT_EQ(node.on_message(host_message(response1(), 1, params())).size(), 1u);
+  EXPECT_TRUE(node.conflict().empty());
+  // The same answer again, as a second host on the bus sends it.
+  EXPECT_TRUE(node.on_message(host_message(response1(), 1, params())).empty());
+  EXPECT_NE(node.conflict().find("a second POSE_RESPONSE for scan 1 (answered up to scan 1): a "
+                                 "second host"),
+            std::string::npos)
+      << node.conflict();
+}
+
 TEST_F(CoprocessorRoom, NothingIsSentBeforeTheAckAndOtherParametersAreRejected) {
   Coprocessor node(config_);
   EXPECT_TRUE(node.on_scan(scan1_).empty());

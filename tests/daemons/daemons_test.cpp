@@ -30,6 +30,7 @@
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/daemon_main.hpp"
 #include "daemons/host_daemon.hpp"
+#include "daemons/run_end.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/bag_writer.hpp"
 #include "dataset/metrics.hpp"
@@ -123,15 +124,23 @@ struct DaemonResult {
 };
 
 /// Both daemons on one io_context over the given ends, each reading its own copy of the bag.
-DaemonResult run_daemons(boost::asio::io_context& io, link::Transport& coprocessor_end,
-                         link::Transport& host_end, double host_start_delay_s = 0.0) {
+/// `tweak` changes the daemons' configurations before they start; `stop_coprocessor_after_s`
+/// stops the co-processor (as a signal would) that long after the start.
+DaemonResult run_daemons(
+    boost::asio::io_context& io, link::Transport& coprocessor_end, link::Transport& host_end,
+    double host_start_delay_s = 0.0,
+    const std::function<void(CoprocessorDaemonConfig&, HostDaemonConfig&)>& tweak = {},
+    std::optional<double> stop_coprocessor_after_s = std::nullopt) {
   const pipeline::LinkedRunConfig config = run_config();
   auto cop_source = open_bag();
   auto host_source = open_bag();
   CoprocessorDaemonConfig cop_config;
   cop_config.node = pipeline::coprocessor_node_config(config);
+  cop_config.node.session = 0xc0c0;
   HostDaemonConfig host_config;
   host_config.node = pipeline::host_node_config(config);
+  host_config.node.session = 0x4040;
+  if (tweak) tweak(cop_config, host_config);
   CoprocessorDaemon cop(io, coprocessor_end, *cop_source, cop_config);
   HostDaemon host(io, host_end, *host_source, host_config);
   boost::asio::steady_timer guard(io, std::chrono::seconds(30));
@@ -146,6 +155,14 @@ DaemonResult run_daemons(boost::asio::io_context& io, link::Transport& coprocess
   boost::asio::steady_timer host_start(io, std::chrono::duration_cast<SteadyClock::duration>(
                                                std::chrono::duration<double>(host_start_delay_s)));
   host_start.async_wait([&](const boost::system::error_code&) { host.start(both_done); });
+  boost::asio::steady_timer cop_stop(io);
+  if (stop_coprocessor_after_s) {
+    cop_stop.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
+        std::chrono::duration<double>(*stop_coprocessor_after_s)));
+    cop_stop.async_wait([&](const boost::system::error_code& ec) {
+      if (!ec) cop.stop();
+    });
+  }
   cop.start(both_done);
   io.run();
   return {cop.report(), host.report()};
@@ -201,6 +218,14 @@ void expect_like_oracle(const DaemonResult& r, const char* label) {
   EXPECT_EQ(r.host.scans_timed_out, 0) << r.host.last_timeout;
   EXPECT_EQ(cop.send_errors + r.host.send_errors, 0u);
   expect_consistent_stats(cop.transport, r.host.transport);
+  // The run ended with the co-processor's END and the host's echo, both ends clean.
+  EXPECT_EQ(cop.ends_sent, 1u);
+  EXPECT_TRUE(cop.end_acknowledged);
+  ASSERT_TRUE(r.host.coprocessor_end.has_value());
+  EXPECT_EQ(r.host.coprocessor_end->scans_replayed, cop.scans_replayed);
+  EXPECT_EQ(r.host.coprocessor_end->scans_fused, cop.scans_fused);
+  EXPECT_EQ(failure(cop), "");
+  EXPECT_EQ(failure(r.host), "");
 
   const common::Trajectory oracle = run_virtual_time(run_config());
   const double ate_oracle_m = ate_rmse_m(oracle);
@@ -306,6 +331,76 @@ TEST(Daemons, ALossAtTheEndThatLeavesTheHostWaitingIsANormalEnd) {
   std::cout << "[ measured ] MEASUREMENTS of scan " << *lost_scan << " lost: " << cop.scans_fused
             << " of " << scans << " fused, " << cop.scans_abandoned << " abandoned ("
             << cop.last_abandoned << ")\n";
+}
+
+TEST(Daemons, ALostEndEchoIsAnsweredAgainAndBothEndsEndClean) {
+  // The host's first echo of the END is lost: the co-processor sends the END again after
+  // ping_timeout_s, the lingering host echoes it again, and both runs end normally.
+  boost::asio::io_context io;
+  auto [cop_end, host_end] = link::make_loopback_pair(io);
+  int echoes = 0;
+  LosingSends host_link(io, *host_end,
+                        [&](const link::Bytes& m) { return decode_end(m) && ++echoes == 1; });
+  const DaemonResult r = run_daemons(io, *cop_end, host_link, 0.0,
+                                     [](CoprocessorDaemonConfig&, HostDaemonConfig& host) {
+                                       host.end_linger_s = 2.0;  // past one END retry (1 s)
+                                     });
+  EXPECT_EQ(host_link.lost(), 1u);
+  EXPECT_EQ(r.coprocessor.ends_sent, 2u);
+  EXPECT_TRUE(r.coprocessor.end_acknowledged);
+  EXPECT_EQ(echoes, 2);
+  ASSERT_TRUE(r.host.coprocessor_end.has_value());
+  EXPECT_EQ(failure(r.coprocessor), "");
+  EXPECT_EQ(failure(r.host), "");
+}
+
+TEST(Daemons, ACoprocessorThatGoesAwayFailsTheHostByName) {
+  // Stopped 1.5 s into the run, as a signal or a crash would: no END.
+  for (const bool pty : {false, true}) {
+    SCOPED_TRACE(pty ? "pty" : "loopback");
+    boost::asio::io_context io;
+    link::UartTransportConfig uart;
+    uart.baud_bps = kUartBaudBps;
+    std::unique_ptr<link::Transport> cop_end, host_end;
+    if (pty) {
+      std::tie(cop_end, host_end) = link::make_pty_uart_pair(io, uart);
+    } else {
+      std::tie(cop_end, host_end) = link::make_loopback_pair(io);
+    }
+    const DaemonResult r = run_daemons(
+        io, *cop_end, *host_end, 0.0,
+        [](CoprocessorDaemonConfig&, HostDaemonConfig& host) { host.drain_timeout_s = 1.0; },
+        1.5);
+    EXPECT_EQ(r.coprocessor.ends_sent, 0u);
+    EXPECT_FALSE(r.host.coprocessor_end.has_value());
+    EXPECT_GT(r.host.scans_fused, 0u);
+    // A pty shows its other side's close too (a real serial line would not: the host would end
+    // on its drain, DaemonFailure names that case).
+    EXPECT_NE(failure(r.host).find("the co-processor did not end the run: the link closed "
+                                   "without its END"),
+              std::string::npos)
+        << failure(r.host);
+  }
+}
+
+TEST(Daemons, EndsWithAnotherLidarExtrinsicNameItAndStop) {
+  // The host's profile puts the LiDAR 30 mm higher: the host names the difference and
+  // acknowledges with its own extrinsic, the co-processor names it too, and neither runs on.
+  boost::asio::io_context io;
+  auto [cop_end, host_end] = link::make_loopback_pair(io);
+  const DaemonResult r =
+      run_daemons(io, *cop_end, *host_end, 0.0, [](CoprocessorDaemonConfig&, HostDaemonConfig& h) {
+        h.node.T_body_lidar.translation().z() += 0.03;
+      });
+  EXPECT_EQ(failure(r.host),
+            "host: the co-processor's T_body_lidar differs from this host's by 30.0 mm and 0.000 "
+            "deg: the two ends run different profiles");
+  EXPECT_EQ(failure(r.coprocessor),
+            "co-processor: the host's T_body_lidar differs from ours by 30.0 mm and 0.000 deg: "
+            "the two ends run different profiles");
+  EXPECT_FALSE(r.coprocessor.linked);
+  EXPECT_EQ(r.coprocessor.scans_fused, 0u);
+  EXPECT_EQ(r.host.scans_fused, 0u);
 }
 
 TEST(Daemons, HandshakeIsRepeatedUntilALateHostAnswers) {
@@ -592,7 +687,20 @@ TEST(DaemonFailure, EachFailedEndIsNamedAndACleanOneIsNot) {
       failure(h),
       "no scan was fused (400 IMU samples replayed, 0 scans given up for their measurements)");
   h.scans_fused = 12;
+  EXPECT_EQ(failure(h),
+            "the co-processor did not end the run: the link closed without its END (it went "
+            "away, or the link lost the END and its retries); 12 scans fused");
+  h.link_ended = false;
+  EXPECT_EQ(failure(h),
+            "the co-processor did not end the run: nothing came for the drain after the IMU data "
+            "without its END (it went away, or the link lost the END and its retries); 12 scans "
+            "fused");
+  h.coprocessor_end = protocol::End{20, 12};
   EXPECT_EQ(failure(h), "");
+  h.conflict = "host: two hosts on one link";
+  EXPECT_EQ(failure(h), "host: two hosts on one link") << "named before anything else";
+  c.conflict = "co-processor: a second co-processor is on this link";
+  EXPECT_EQ(failure(c), c.conflict);
 }
 
 // A co-processor with no host on its line says so and exits 2, its report written.
