@@ -11,6 +11,7 @@
 
 #include "common/steady_clock.hpp"
 #include "link/errors.hpp"
+#include "link/socket_lock.hpp"
 #include "link/spi_framing.hpp"
 #include "sim_link/link_config.hpp"
 
@@ -71,6 +72,8 @@ SpiBridge::SpiBridge(boost::asio::io_context& io, const SpiBridgeConfig& config)
       connect_timer_(io),
       mosi_impairments_(seeded(config_.impairments, 0)),
       miso_impairments_(seeded(config_.impairments, 1)) {
+  // Held for the listener's life: a socket file without a holder was left by a killed one.
+  path_lock_ = std::make_unique<SocketPathLock>("spi bridge", config_.master_socket_path);
   boost::system::error_code ec;
   acceptor_.open(master_endpoint_.protocol(), ec);
   if (!ec) acceptor_.bind(master_endpoint_, ec);
@@ -373,6 +376,7 @@ void SpiBridge::close() {
   }
   if (bound_) ::unlink(config_.master_socket_path.c_str());
   bound_ = false;
+  path_lock_.reset();
 }
 
 }  // namespace qlio::link

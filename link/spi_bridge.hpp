@@ -38,6 +38,7 @@
 #include "link/spi_socket_wire.hpp"
 #include "link/spi_transport.hpp"
 #include "sim_link/impairments.hpp"
+#include "link/socket_lock.hpp"
 
 namespace qlio::link {
 
@@ -169,6 +170,7 @@ class SpiBridge {
   double transfer_s_, period_s_;
   boost::asio::local::stream_protocol::endpoint master_endpoint_, slave_endpoint_;
   boost::asio::local::stream_protocol::acceptor acceptor_;
+  std::unique_ptr<SocketPathLock> path_lock_;  ///< ours while we listen (link/socket_lock.hpp)
   bool bound_ = false;
   Peer master_, slave_;
   boost::asio::steady_timer connect_timer_;

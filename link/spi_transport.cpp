@@ -11,6 +11,7 @@
 #include <system_error>
 
 #include "link/errors.hpp"
+#include "link/socket_lock.hpp"
 #include "sim_link/frame_timing.hpp"
 
 namespace qlio::link {
@@ -344,6 +345,8 @@ void SpiMasterTransport::try_finish_transfer() {
 SpiSlaveTransport::SpiSlaveTransport(boost::asio::io_context& io, SpiTransportConfig config)
     : SpiTransportBase(io, std::move(config)), acceptor_(io) {
   const Endpoint endpoint = endpoint_of("spi slave", config_.socket_path);
+  // Held for the listener's life: a socket file without a holder was left by a killed one.
+  path_lock_ = std::make_unique<SocketPathLock>("spi slave", config_.socket_path);
   boost::system::error_code ec;
   acceptor_.open(endpoint.protocol(), ec);
   if (!ec) acceptor_.bind(endpoint, ec);
@@ -369,6 +372,7 @@ void SpiSlaveTransport::on_close() {
   acceptor_.close(ignored);
   if (bound_) ::unlink(config_.socket_path.c_str());
   bound_ = false;
+  path_lock_.reset();
 }
 
 void SpiSlaveTransport::on_accept(const boost::system::error_code& ec) {

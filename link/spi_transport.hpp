@@ -43,6 +43,7 @@
 #include "link/spi_socket_wire.hpp"
 #include "link/transport.hpp"
 #include "sim_link/link_config.hpp"
+#include "link/socket_lock.hpp"
 
 namespace qlio::link {
 
@@ -211,6 +212,7 @@ class SpiSlaveTransport final : public SpiTransportBase {
   void on_deselect(std::span<const uint8_t> mosi);
 
   boost::asio::local::stream_protocol::acceptor acceptor_;
+  std::unique_ptr<SocketPathLock> path_lock_;  ///< ours while we listen (link/socket_lock.hpp)
   bool connected_ = false;
   bool bound_ = false;
   bool data_ready_ = false;  ///< the level the master last heard of

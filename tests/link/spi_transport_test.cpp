@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "link/errors.hpp"
+#include "link/socket_lock.hpp"
 #include "link/spi_framing.hpp"
 #include "sim_link/frame_timing.hpp"
 #include "sim_link/link_config.hpp"
@@ -277,10 +278,62 @@ TEST(SpiTransport, ListeningOnAnExistingPathNamesIt) {
   } catch (const std::system_error& error) {
     EXPECT_EQ(error.code(), LinkErrc::kDeviceError);
     EXPECT_NE(std::string(error.what()).find(path), std::string::npos) << error.what();
-    EXPECT_NE(std::string(error.what()).find("in use"), std::string::npos) << error.what();
+    EXPECT_NE(std::string(error.what()).find("the path exists and is not a socket"),
+              std::string::npos)
+        << error.what();
   }
   EXPECT_TRUE(std::filesystem::exists(path));  // not the slave's file: left alone
   std::filesystem::remove(path);
+  EXPECT_FALSE(std::filesystem::exists(SocketPathLock::lock_path(path))) << "released";
+}
+
+TEST(SpiTransport, ASecondSlaveOnALivePathIsRefusedByName) {
+  boost::asio::io_context io;
+  const std::string path = spi_socket_path("live");
+  SpiSlaveTransport slave(io, {.socket_path = path});
+  try {
+    SpiSlaveTransport second(io, {.socket_path = path});
+    FAIL() << "a second slave listened on " << path;
+  } catch (const std::system_error& error) {
+    EXPECT_EQ(error.code(), LinkErrc::kDeviceError);
+    EXPECT_NE(std::string(error.what())
+                  .find("spi slave: cannot listen on '" + path +
+                        "': another process listens there (it holds '" + path + ".lock')"),
+              std::string::npos)
+        << error.what();
+  }
+  EXPECT_TRUE(std::filesystem::is_socket(path)) << "the live slave's socket is left alone";
+  EXPECT_TRUE(std::filesystem::exists(SocketPathLock::lock_path(path))) << "still the live one's";
+}
+
+TEST(SpiTransport, ASocketLeftByAKilledSlaveIsReplaced) {
+  // A socket file nobody holds the lock of, as a SIGKILLed slave leaves it: bind() would fail
+  // with "Address already in use" (checked first, so that the test shows the case).
+  const std::string path = spi_socket_path("stale");
+  {
+    boost::asio::io_context io;
+    boost::asio::local::stream_protocol::acceptor left(io);
+    left.open();
+    left.bind(boost::asio::local::stream_protocol::endpoint(path));
+    left.close();  // no unlink: the file stays
+  }
+  ASSERT_TRUE(std::filesystem::is_socket(path));
+  {
+    boost::asio::io_context io;
+    boost::asio::local::stream_protocol::acceptor probe(io);
+    probe.open();
+    boost::system::error_code ec;
+    probe.bind(boost::asio::local::stream_protocol::endpoint(path), ec);
+    ASSERT_EQ(ec, boost::asio::error::address_in_use) << ec.message();
+  }
+  boost::asio::io_context io;
+  auto [master, slave] = make_spi_socket_pair(io, {.socket_path = path});
+  std::vector<Bytes> received;
+  std::vector<std::error_code> errors;
+  master->async_send(pattern(300, 7), [](std::error_code) {});
+  receive_n(*slave, 1, received, errors);
+  ASSERT_TRUE(run_until(io, [&] { return received.size() == 1; })) << errors.size();
+  EXPECT_EQ(received[0], pattern(300, 7));
 }
 
 TEST(SpiTransport, ASocketPathTooLongForSunPathIsNamed) {
