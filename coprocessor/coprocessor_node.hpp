@@ -182,7 +182,7 @@ class Coprocessor {
   LocalMap map_;
   PlaneAssociator associator_;
   bool linked_ = false;
-  std::optional<uint32_t> host_session_;  ///< of the first acknowledgement
+  std::optional<uint32_t> host_session_;      ///< of the first acknowledgement
   std::optional<uint32_t> last_answered_id_;  ///< the last scan a POSE_RESPONSE answered
   std::string conflict_;
   uint16_t seq_ = 0;

@@ -74,9 +74,9 @@ struct CoprocessorDaemonReport : DaemonLinkReport {
   std::optional<ClockOffsetEstimate> clock_offset;
   uint64_t pings_lost = 0;  ///< pings without a pong within ping_timeout_s (a lossy link)
   std::vector<CoprocessorDaemonScan> scans;
-  bool linked = false;         ///< the host acknowledged the HANDSHAKE
-  bool all_accounted = false;  ///< the replay ended and every scan was fused or given up
-  uint64_t ends_sent = 0;      ///< END messages (the first and its retries)
+  bool linked = false;            ///< the host acknowledged the HANDSHAKE
+  bool all_accounted = false;     ///< the replay ended and every scan was fused or given up
+  uint64_t ends_sent = 0;         ///< END messages (the first and its retries)
   bool end_acknowledged = false;  ///< the host echoed the END
 };
 

@@ -1,7 +1,5 @@
 #include "daemons/daemon_main.hpp"
 
-#include "daemons/run_end.hpp"
-
 #include <fmt/format.h>
 
 #include <boost/asio/signal_set.hpp>

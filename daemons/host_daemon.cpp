@@ -6,8 +6,8 @@
 #include <fstream>
 
 #include "common/error.hpp"
-#include "dataset/trajectory_io.hpp"
 #include "daemons/run_end.hpp"
+#include "dataset/trajectory_io.hpp"
 #include "protocol/codec.hpp"
 
 namespace qlio::daemons {
@@ -38,20 +38,20 @@ std::string failure(const HostDaemonReport& r) {
 }
 
 nlohmann::json to_json(const HostDaemonReport& r) {
-  nlohmann::json json = {{"node", "host"},
-                         {"imu_replayed", r.imu_replayed},
-                         {"scans_fused", r.scans_fused},
-                         {"scans_applied", r.scans_applied},
-                         {"scans_timed_out", r.scans_timed_out},
-                         {"last_timeout", r.last_timeout},
-                         {"pings_answered", r.pings_answered},
-                         {"coprocessor_end",
-                          r.coprocessor_end
-                              ? nlohmann::json{{"scans_replayed", r.coprocessor_end->scans_replayed},
-                                               {"scans_fused", r.coprocessor_end->scans_fused}}
-                              : nlohmann::json()},
-                         {"update_ms_p50", r.update_ms_p50},
-                         {"update_ms_max", r.update_ms_max}};
+  nlohmann::json json = {
+      {"node", "host"},
+      {"imu_replayed", r.imu_replayed},
+      {"scans_fused", r.scans_fused},
+      {"scans_applied", r.scans_applied},
+      {"scans_timed_out", r.scans_timed_out},
+      {"last_timeout", r.last_timeout},
+      {"pings_answered", r.pings_answered},
+      {"coprocessor_end",
+       r.coprocessor_end ? nlohmann::json{{"scans_replayed", r.coprocessor_end->scans_replayed},
+                                          {"scans_fused", r.coprocessor_end->scans_fused}}
+                         : nlohmann::json()},
+      {"update_ms_p50", r.update_ms_p50},
+      {"update_ms_max", r.update_ms_max}};
   add_to_json(json, r);
   return json;
 }

@@ -31,9 +31,10 @@ struct HostDaemonConfig {
   /// own drain (CoprocessorDaemonConfig.drain_timeout_s, 5 s) and its END retries (3 x 1 s).
   double drain_timeout_s = 10.0;
   /// After echoing the co-processor's END (or answering a HANDSHAKE that showed a conflict):
-  /// how long the link stays open before the run ends [s]. A send completes when the transport took it, while the link emulator or a kernel
-  /// queue still holds it for its wire time; closing at once could lose the echo. An END that
-  /// comes again meanwhile (the echo was lost) is echoed again.
+  /// how long the link stays open before the run ends [s]. A send completes when the transport took
+  /// it, while the link emulator or a kernel queue still holds it for its wire time; closing at
+  /// once could lose the echo. An END that comes again meanwhile (the echo was lost) is echoed
+  /// again.
   double end_linger_s = 0.5;
 };
 

@@ -22,7 +22,8 @@ namespace {
 /// Whether fd is still the file at path (a holder that released may have removed it since we
 /// opened it: then our lock guards nothing).
 bool still_at(int fd, const std::string& path) {
-  struct stat held {}, named {};
+  struct stat held {
+  }, named{};
   return ::fstat(fd, &held) == 0 && ::stat(path.c_str(), &named) == 0 &&
          held.st_dev == named.st_dev && held.st_ino == named.st_ino;
 }

@@ -35,10 +35,10 @@
 #include <string>
 #include <vector>
 
+#include "link/socket_lock.hpp"
 #include "link/spi_socket_wire.hpp"
 #include "link/spi_transport.hpp"
 #include "sim_link/impairments.hpp"
-#include "link/socket_lock.hpp"
 
 namespace qlio::link {
 

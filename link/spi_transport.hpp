@@ -39,11 +39,11 @@
 #include <vector>
 
 #include "link/message_inbox.hpp"
+#include "link/socket_lock.hpp"
 #include "link/spi_framing.hpp"
 #include "link/spi_socket_wire.hpp"
 #include "link/transport.hpp"
 #include "sim_link/link_config.hpp"
-#include "link/socket_lock.hpp"
 
 namespace qlio::link {
 

@@ -51,8 +51,7 @@ std::string_view to_string(ScanCodec codec) {
 std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Isometry3d& theirs) {
   constexpr double kExtrinsicTolerance = 1e-9;
   const double dt_m = (ours.translation() - theirs.translation()).norm();
-  const double dr_rad =
-      Eigen::AngleAxisd(ours.linear().transpose() * theirs.linear()).angle();
+  const double dr_rad = Eigen::AngleAxisd(ours.linear().transpose() * theirs.linear()).angle();
   if (dt_m <= kExtrinsicTolerance && dr_rad <= kExtrinsicTolerance) return {};
   return fmt::format("by {:.1f} mm and {:.3f} deg", 1e3 * dt_m, dr_rad * 180.0 / M_PI);
 }

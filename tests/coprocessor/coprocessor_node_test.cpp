@@ -344,8 +344,7 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
   protocol::Handshake other_cop{params(), 0x2222, 0, config_.T_body_lidar};
   auto [why, linked] = conflict_of({host_message(other_cop, 0, params())});
   EXPECT_FALSE(linked);
-  EXPECT_NE(why.find("session 00002222 (ours: 00001111): a second co-processor"),
-            std::string::npos)
+  EXPECT_NE(why.find("session 00002222 (ours: 00001111): a second co-processor"), std::string::npos)
       << why;
 
   // The host acknowledging another co-processor's session.
@@ -359,14 +358,13 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
   // Two hosts acknowledging: the first links, the second is the conflict.
   std::tie(why, linked) = conflict_of({ack(params(), 0xaaaa), ack(params(), 0xbbbb)});
   EXPECT_TRUE(linked);
-  EXPECT_NE(why.find("host sessions 0000aaaa and 0000bbbb): two hosts"), std::string::npos)
-      << why;
+  EXPECT_NE(why.find("host sessions 0000aaaa and 0000bbbb): two hosts"), std::string::npos) << why;
 
   // A host whose LiDAR extrinsic differs by 12 mm along x and 0.5 deg about z.
   Eigen::Isometry3d T_other = config_.T_body_lidar;
   T_other.translation().x() += 0.012;
-  T_other.linear() = T_other.linear() * Eigen::AngleAxisd(0.5 * M_PI / 180.0,
-                                                          Eigen::Vector3d::UnitZ()).matrix();
+  T_other.linear() =
+      T_other.linear() * Eigen::AngleAxisd(0.5 * M_PI / 180.0, Eigen::Vector3d::UnitZ()).matrix();
   protocol::Handshake moved{params(), 0x1111, kHostSession, T_other};
   std::tie(why, linked) = conflict_of({host_message(moved, 0, params())});
   EXPECT_FALSE(linked);
@@ -1256,8 +1254,8 @@ TEST(CoprocessorScanCodec, SendsOneScanDataWithThePreprocessedPoints) {
   config.mode = FrontEndMode::kScanCodec;
   config.scan_codec.codec = protocol::ScanCodec::kFloat32;
   Coprocessor node(config);
-  node.on_message(host_message(protocol::Handshake{config.quantizer, config.session, 9}, 0,
-                               config.quantizer));
+  node.on_message(
+      host_message(protocol::Handshake{config.quantizer, config.session, 9}, 0, config.quantizer));
   ASSERT_TRUE(node.linked());
 
   // A scan stored out of time order, with no-returns, blind and far points.

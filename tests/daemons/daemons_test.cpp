@@ -369,8 +369,7 @@ TEST(Daemons, ACoprocessorThatGoesAwayFailsTheHostByName) {
     }
     const DaemonResult r = run_daemons(
         io, *cop_end, *host_end, 0.0,
-        [](CoprocessorDaemonConfig&, HostDaemonConfig& host) { host.drain_timeout_s = 1.0; },
-        1.5);
+        [](CoprocessorDaemonConfig&, HostDaemonConfig& host) { host.drain_timeout_s = 1.0; }, 1.5);
     EXPECT_EQ(r.coprocessor.ends_sent, 0u);
     EXPECT_FALSE(r.host.coprocessor_end.has_value());
     EXPECT_GT(r.host.scans_fused, 0u);

@@ -268,8 +268,7 @@ TEST_F(HostNodeFlow, HandshakeIsAcknowledgedOnceTheImuIsInitialized) {
   // A new handshake once initialized is acknowledged at once, with its parameters.
   protocol::QuantizerParams other = params_;
   other.l_z = 4;
-  const std::vector<Bytes> out =
-      node.on_message(handshake(other));
+  const std::vector<Bytes> out = node.on_message(handshake(other));
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(std::get<protocol::Handshake>(decoded(out[0], other).body).params, other);
   EXPECT_TRUE(feed(node, 60, 65).empty());

@@ -490,7 +490,8 @@ TEST(Codec, RejectsBadScanDataAndHandshake) {
   b = hs;
   b[46] = 0x40;
   b[47] = 0x00;
-  EXPECT_THAT(decode_error(b, {}), HasSubstr("HANDSHAKE: T_body_lidar rotation is not orthonormal"));
+  EXPECT_THAT(decode_error(b, {}),
+              HasSubstr("HANDSHAKE: T_body_lidar rotation is not orthonormal"));
   b = hs;
   for (int i = 0; i < 8; ++i) b[46 + 3 * 8 + i] = 0xFF;
   EXPECT_EQ(decode_error(b, {}), "HANDSHAKE: T_body_lidar has a non-finite value");
