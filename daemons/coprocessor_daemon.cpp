@@ -119,6 +119,7 @@ void CoprocessorDaemon::on_message(const link::Bytes& bytes) {
   if (decode_end(bytes)) {  // the host's echo of our END
     if (ending_ && !finished_) {
       end_acknowledged_ = true;
+      end_timer_.cancel();
       finish_when_end_sent();
     }
     return;
@@ -206,8 +207,8 @@ void CoprocessorDaemon::retry_handshake() {
 
 void CoprocessorDaemon::send_ping() {
   // Also during the drain (a host that answers is alive, whatever a lossy link cost), until
-  // every scan is accounted for.
-  if (finished_ || all_accounted()) return;
+  // every scan is accounted for or the END went (a pong after it would meet a closed link).
+  if (finished_ || ending_ || all_accounted()) return;
   ping_sent_s_ = replay_.replay_time_s(SteadyClock::now());
   ping_out_seq_ = ping_seq_++;
   link_.send(encode_heartbeat(ping_out_seq_, *ping_sent_s_));
@@ -268,6 +269,7 @@ void CoprocessorDaemon::check_done() {
 void CoprocessorDaemon::end_run() {
   if (ending_ || finished_) return;
   ending_ = true;
+  ping_timer_.cancel();   // no pings past the END
   if (!node_.linked()) {  // no host to tell
     finish(false);
     return;
@@ -276,7 +278,7 @@ void CoprocessorDaemon::end_run() {
 }
 
 void CoprocessorDaemon::send_end() {
-  if (finished_) return;
+  if (finished_ || end_acknowledged_) return;
   if (ends_sent_ >= static_cast<uint64_t>(std::max(config_.end_tries, 1))) {
     finish(false);  // no echo: the host went away at the very end, or the link lost them
     return;
@@ -290,7 +292,7 @@ void CoprocessorDaemon::send_end() {
                if (end_acknowledged_) finish_when_end_sent();
              });
   end_timer_.expires_after(std::chrono::duration_cast<SteadyClock::duration>(
-      std::chrono::duration<double>(config_.ping_timeout_s)));
+      std::chrono::duration<double>(config_.end_retry_s)));
   end_timer_.async_wait([this](const boost::system::error_code& ec) {
     if (!ec) send_end();
   });
@@ -303,6 +305,7 @@ void CoprocessorDaemon::finish_when_end_sent() {
 }
 
 void CoprocessorDaemon::finish(bool timed_out) {
+  if (finished_) return;
   accounted_at_end_ = all_accounted();  // before the pending scans are given up below
   finished_ = true;
   timed_out_ = timed_out;

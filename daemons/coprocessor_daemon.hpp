@@ -44,8 +44,10 @@ struct CoprocessorDaemonConfig {
   /// The HANDSHAKE is sent again this often until the host acknowledged it (a host that came up
   /// after the first one, or a lost frame) [s]; 0: once.
   double handshake_retry_s = 0.5;
-  /// The END that closes a normal run: sent again after ping_timeout_s without the host's
-  /// echo, at most this often; then the run ends all the same (end_acknowledged false).
+  /// The END that closes a normal run: sent again end_retry_s [s] after the last one without
+  /// the host's echo, end_tries times in all; then the run ends all the same (end_acknowledged
+  /// false). All of them fall inside the host's linger (HostDaemonConfig.end_linger_s).
+  double end_retry_s = 0.2;
   int end_tries = 3;
 };
 
@@ -80,9 +82,10 @@ struct CoprocessorDaemonReport : DaemonLinkReport {
   bool end_acknowledged = false;  ///< the host echoed the END
 };
 
-/// Why the run failed, in words for the user; empty when it did not: the link ended before every
-/// scan was accounted for, no host answered or it fell silent (the drain timed out), no scan was
-/// fused, or sends failed.
+/// Why the run failed, in words for the user; empty when it did not: the link showed a conflict
+/// (a second node, another extrinsic: named first), the link ended before every scan was
+/// accounted for, no host answered or it fell silent (the drain timed out), no scan was fused,
+/// or sends failed.
 std::string failure(const CoprocessorDaemonReport& report);
 
 nlohmann::json to_json(const CoprocessorDaemonReport& report);

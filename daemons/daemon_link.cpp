@@ -55,15 +55,6 @@ void DaemonLink::send_all(std::vector<link::Bytes> messages) {
   for (auto& bytes : messages) send(std::move(bytes));
 }
 
-void DaemonLink::send_all(std::vector<link::Bytes> messages, SentHandler on_last_sent) {
-  if (messages.empty()) {
-    on_last_sent({});
-    return;
-  }
-  for (std::size_t i = 0; i + 1 < messages.size(); ++i) send(std::move(messages[i]));
-  send(std::move(messages.back()), std::move(on_last_sent));
-}
-
 void DaemonLink::drain(double timeout_s, std::function<void()> on_timeout) {
   if (draining_ || closed_) return;
   draining_ = true;

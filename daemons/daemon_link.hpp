@@ -31,8 +31,6 @@ class DaemonLink {
   /// Sends in order; a failed send is counted (send_errors) and, with on_sent, reported.
   void send(link::Bytes message, SentHandler on_sent = {});
   void send_all(std::vector<link::Bytes> messages);
-  /// Sends in order; on_last_sent once the last one went (at once when there is none).
-  void send_all(std::vector<link::Bytes> messages, SentHandler on_last_sent);
   /// Starts the drain timer unless it runs already: on_timeout after timeout_s.
   void drain(double timeout_s, std::function<void()> on_timeout);
   /// Cancels the drain timer and closes the transport. Idempotent.

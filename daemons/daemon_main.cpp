@@ -9,6 +9,7 @@
 #include <csignal>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <system_error>
 #include <vector>
 
@@ -16,7 +17,6 @@
 #include "common/output_dir.hpp"
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/host_daemon.hpp"
-#include "daemons/run_end.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/sim_source.hpp"
 #include "link/can_bus_client.hpp"
@@ -96,6 +96,18 @@ int exit_code(std::string_view daemon, const std::string& failure) {
   if (failure.empty()) return 0;
   fmt::print(stderr, "{}: error: {}\n", daemon, failure);
   return 2;
+}
+
+}  // namespace
+
+namespace {
+
+/// A fresh session id for a HANDSHAKE: random, nonzero.
+uint32_t random_session() {
+  std::random_device device;
+  uint32_t session = 0;
+  while (session == 0) session = device();
+  return session;
 }
 
 }  // namespace

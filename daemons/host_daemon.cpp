@@ -84,7 +84,7 @@ void HostDaemon::on_message(const link::Bytes& bytes) {
     }
     return;
   }
-  if (const std::optional<protocol::End> end = decode_end(bytes)) {
+  if (const std::optional<EndMessage> end = decode_end(bytes)) {
     on_end(*end);
     return;
   }
@@ -108,12 +108,12 @@ void HostDaemon::finish_after_linger() {
   });
 }
 
-void HostDaemon::on_end(const protocol::End& end) {
+void HostDaemon::on_end(const EndMessage& end) {
   if (!replay_started_) return;  // not a co-processor we run with
-  // The echo tells the co-processor it may close; a repeated END (our echo was lost) is echoed
-  // again, and the run ends end_linger_s after the first.
-  link_.send(encode_end(0, end));
-  if (!coprocessor_end_) coprocessor_end_ = end;
+  // The echo (its seq echoed, as a pong's) tells the co-processor it may close; a repeated END
+  // (our echo was lost) is echoed again, and the run ends end_linger_s after the first.
+  link_.send(encode_end(end.seq, end.end));
+  if (!coprocessor_end_) coprocessor_end_ = end.end;
   finish_after_linger();
 }
 

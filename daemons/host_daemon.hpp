@@ -10,6 +10,7 @@
 #include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -17,6 +18,7 @@
 #include "daemons/clock_offset.hpp"
 #include "daemons/daemon_link.hpp"
 #include "daemons/daemon_report.hpp"
+#include "daemons/run_end.hpp"
 #include "daemons/sensor_replay.hpp"
 #include "host/host_node.hpp"
 #include "link/transport.hpp"
@@ -28,14 +30,15 @@ struct HostDaemonConfig {
   ReplayConfig replay;
   /// After the last IMU sample: how long to keep serving the co-processor before ending [s].
   /// The run normally ends earlier, on the co-processor's END; this covers the co-processor's
-  /// own drain (CoprocessorDaemonConfig.drain_timeout_s, 5 s) and its END retries (3 x 1 s).
+  /// own drain (CoprocessorDaemonConfig.drain_timeout_s, 5 s) and its END (under 1 s).
   double drain_timeout_s = 10.0;
   /// After echoing the co-processor's END (or answering a HANDSHAKE that showed a conflict):
   /// how long the link stays open before the run ends [s]. A send completes when the transport took
   /// it, while the link emulator or a kernel queue still holds it for its wire time; closing at
   /// once could lose the echo. An END that comes again meanwhile (the echo was lost) is echoed
-  /// again.
-  double end_linger_s = 0.5;
+  /// again: the co-processor's retries (CoprocessorDaemonConfig end_retry_s 0.2 s, end_tries 3)
+  /// end 0.4 s after its first END.
+  double end_linger_s = 1.0;
 };
 
 struct HostDaemonReport : DaemonLinkReport {
@@ -81,7 +84,7 @@ class HostDaemon {
 
  private:
   void on_message(const link::Bytes& bytes);
-  void on_end(const protocol::End& end);
+  void on_end(const EndMessage& end);
   /// Ends the run config.end_linger_s from now (once), so that what was just sent arrives.
   void finish_after_linger();
   void start_replay();

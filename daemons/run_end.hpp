@@ -13,11 +13,14 @@
 
 namespace qlio::daemons {
 
+/// An END with its sender's sequence number (the echo carries the END's, as a pong its ping's).
+struct EndMessage {
+  uint16_t seq = 0;
+  protocol::End end;
+};
+
 std::vector<uint8_t> encode_end(uint16_t seq, const protocol::End& end);
 /// The END these bytes carry; nullopt for any other message (or a malformed END).
-std::optional<protocol::End> decode_end(std::span<const uint8_t> bytes);
-
-/// A fresh session id for a HANDSHAKE: random, nonzero.
-uint32_t random_session();
+std::optional<EndMessage> decode_end(std::span<const uint8_t> bytes);
 
 }  // namespace qlio::daemons

@@ -114,7 +114,7 @@ std::vector<Bytes> HostNode::on_imu(const common::ImuSample& sample) {
 
 std::vector<Bytes> HostNode::answer_ready() {
   std::vector<Bytes> out;
-  if (!filter_.initialized()) return out;
+  if (!filter_.initialized() || !conflict_.empty()) return out;
   if (params_ && !acked_) {
     out.push_back(acknowledgement());
     acked_ = true;
@@ -222,9 +222,9 @@ std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) 
 }
 
 Bytes HostNode::acknowledgement() {
-  return encode(
-      protocol::Handshake{*params_, *coprocessor_session_, config_.session, config_.T_body_lidar},
-      0);
+  return encode(protocol::acknowledgement({*params_, *coprocessor_session_}, config_.session,
+                                          config_.T_body_lidar),
+                0);
 }
 
 Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t bytes,

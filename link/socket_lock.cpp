@@ -34,7 +34,8 @@ SocketPathLock::SocketPathLock(const std::string& who, const std::string& socket
     : lock_path_(lock_path(socket_path)) {
   const std::string& lock = lock_path_;
   for (;;) {
-    fd_ = ::open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    // Read-only is enough for flock, so a lock file another user left does not refuse us.
+    fd_ = ::open(lock.c_str(), O_RDONLY | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0644);
     if (fd_ < 0) {
       fail(who, socket_path, "cannot open its lock '" + lock + "': " + std::strerror(errno));
     }

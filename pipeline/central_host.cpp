@@ -89,9 +89,7 @@ std::vector<Bytes> CentralHost::on_message(std::span<const uint8_t> bytes) {
   const protocol::Message& message = *decoded.message;
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
     params_ = handshake->params;
-    protocol::Handshake ack = *handshake;  // acknowledged as the split host does (HostNode)
-    ack.host_session = kSession;
-    ack.T_body_lidar = T_body_lidar_;
+    const protocol::Handshake ack = protocol::acknowledgement(*handshake, kSession, T_body_lidar_);
     return {protocol::encode(protocol::make_message(ack, seq_++, 0), params_)};
   }
   const auto* data = std::get_if<protocol::ScanData>(&message.body);

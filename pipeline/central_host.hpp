@@ -42,11 +42,12 @@ class CentralHost {
   const std::string& last_error() const { return last_error_; }
 
  private:
+  /// This host's id in its acknowledgement (in-process only: one host, so a fixed one).
+  static constexpr uint32_t kSession = 1;
+
   void feed_until(common::Stamp t);
   void collect(std::vector<ScanReport> reports);
 
-  /// This host's id in its acknowledgement (in-process only: one host, so a fixed one).
-  static constexpr uint32_t kSession = 1;
   StageClock clock_;
   Eigen::Isometry3d T_body_lidar_;
   CentralOdometry odometry_;

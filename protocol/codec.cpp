@@ -231,6 +231,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
         } else if constexpr (std::is_same_v<T, Heartbeat>) {
           w.write_i64(b.t.ns);
         } else if constexpr (std::is_same_v<T, End>) {
+          if (b.scans_fused > b.scans_replayed) reject("END", "more scans fused than replayed");
           w.write_u32(b.scans_replayed);
           w.write_u32(b.scans_fused);
         } else if constexpr (std::is_same_v<T, ScanData>) {

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <numbers>
 #include <type_traits>
 
 namespace qlio::protocol {
@@ -53,7 +54,15 @@ std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Iso
   const double dt_m = (ours.translation() - theirs.translation()).norm();
   const double dr_rad = Eigen::AngleAxisd(ours.linear().transpose() * theirs.linear()).angle();
   if (dt_m <= kExtrinsicTolerance && dr_rad <= kExtrinsicTolerance) return {};
-  return fmt::format("by {:.1f} mm and {:.3f} deg", 1e3 * dt_m, dr_rad * 180.0 / M_PI);
+  return fmt::format("by {:.3g} mm and {:.3g} deg", 1e3 * dt_m, dr_rad * 180.0 / std::numbers::pi);
+}
+
+Handshake acknowledgement(const Handshake& received, uint32_t host_session,
+                          const Eigen::Isometry3d& T_body_lidar) {
+  Handshake ack = received;
+  ack.host_session = host_session;
+  ack.T_body_lidar = T_body_lidar;
+  return ack;
 }
 
 MessageType type_of(const Body& body) {

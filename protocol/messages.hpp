@@ -224,9 +224,14 @@ struct Message {
   Body body;
 };
 
-/// How far `theirs` lies from `ours` ("by 12.0 mm and 0.500 deg"), or empty when the two agree
-/// to kExtrinsicTolerance (1e-9 m, 1e-9 rad): both ends parse one profile into identical values,
-/// so any larger difference means two profiles.
+/// A host's acknowledgement of `received`: its quantizer parameters and co-processor session,
+/// the host's session (nonzero) and the host's LiDAR extrinsic.
+Handshake acknowledgement(const Handshake& received, uint32_t host_session,
+                          const Eigen::Isometry3d& T_body_lidar);
+
+/// How far `theirs` lies from `ours` ("by 12 mm and 0.5 deg", 3 significant digits), or empty when
+/// the two agree to kExtrinsicTolerance (1e-9 m, 1e-9 rad): both ends parse one profile into
+/// identical values, so any larger difference means two profiles.
 std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Isometry3d& theirs);
 
 /// The type a body carries.

@@ -368,7 +368,7 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
   protocol::Handshake moved{params(), 0x1111, kHostSession, T_other};
   std::tie(why, linked) = conflict_of({host_message(moved, 0, params())});
   EXPECT_FALSE(linked);
-  EXPECT_NE(why.find("T_body_lidar differs from ours by 12.0 mm and 0.500 deg"), std::string::npos)
+  EXPECT_NE(why.find("T_body_lidar differs from ours by 12 mm and 0.5 deg"), std::string::npos)
       << why;
 }
 

@@ -335,16 +335,13 @@ TEST(Daemons, ALossAtTheEndThatLeavesTheHostWaitingIsANormalEnd) {
 
 TEST(Daemons, ALostEndEchoIsAnsweredAgainAndBothEndsEndClean) {
   // The host's first echo of the END is lost: the co-processor sends the END again after
-  // ping_timeout_s, the lingering host echoes it again, and both runs end normally.
+  // end_retry_s, the lingering host echoes it again, and both runs end normally.
   boost::asio::io_context io;
   auto [cop_end, host_end] = link::make_loopback_pair(io);
   int echoes = 0;
   LosingSends host_link(io, *host_end,
                         [&](const link::Bytes& m) { return decode_end(m) && ++echoes == 1; });
-  const DaemonResult r = run_daemons(io, *cop_end, host_link, 0.0,
-                                     [](CoprocessorDaemonConfig&, HostDaemonConfig& host) {
-                                       host.end_linger_s = 2.0;  // past one END retry (1 s)
-                                     });
+  const DaemonResult r = run_daemons(io, *cop_end, host_link);  // the default timings
   EXPECT_EQ(host_link.lost(), 1u);
   EXPECT_EQ(r.coprocessor.ends_sent, 2u);
   EXPECT_TRUE(r.coprocessor.end_acknowledged);
@@ -392,11 +389,11 @@ TEST(Daemons, EndsWithAnotherLidarExtrinsicNameItAndStop) {
         h.node.T_body_lidar.translation().z() += 0.03;
       });
   EXPECT_EQ(failure(r.host),
-            "host: the co-processor's T_body_lidar differs from this host's by 30.0 mm and 0.000 "
-            "deg: the two ends run different profiles");
-  EXPECT_EQ(failure(r.coprocessor),
-            "co-processor: the host's T_body_lidar differs from ours by 30.0 mm and 0.000 deg: "
+            "host: the co-processor's T_body_lidar differs from this host's by 30 mm and 0 deg: "
             "the two ends run different profiles");
+  EXPECT_EQ(failure(r.coprocessor),
+            "co-processor: the host's T_body_lidar differs from ours by 30 mm and 0 deg: the two "
+            "ends run different profiles");
   EXPECT_FALSE(r.coprocessor.linked);
   EXPECT_EQ(r.coprocessor.scans_fused, 0u);
   EXPECT_EQ(r.host.scans_fused, 0u);

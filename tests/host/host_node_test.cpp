@@ -319,8 +319,7 @@ TEST_F(HostNodeFlow, HandshakesShowingASecondNodeOrAnotherSetUpAreConflicts) {
     ASSERT_EQ(out.size(), 1u) << "acknowledged before the IMU is up: the run cannot go on";
     const auto ack = std::get<protocol::Handshake>(decoded(out[0], params_).body);
     EXPECT_EQ(ack.T_body_lidar.matrix(), config_.T_body_lidar.matrix());
-    EXPECT_NE(node.conflict().find("T_body_lidar differs from this host's by 250.0 mm and 0.000 "
-                                   "deg"),
+    EXPECT_NE(node.conflict().find("T_body_lidar differs from this host's by 250 mm and 0 deg"),
               std::string::npos)
         << node.conflict();
     EXPECT_TRUE(feed(node, 0, 100).empty()) << "no second acknowledgement";

@@ -499,6 +499,7 @@ TEST(Codec, RejectsBadScanDataAndHandshake) {
   bad_extrinsic.T_body_lidar.linear() *= 1.01;
   EXPECT_THROW(encode(make(bad_extrinsic), {}), std::invalid_argument);
 
+  EXPECT_THROW(encode(make(End{3, 4}), {}), std::invalid_argument);
   b = encode(make(End{3, 3}), {});
   b[15] = 4;  // scans_fused 4 of 3
   EXPECT_EQ(decode_error(b, {}), "END: 4 scans fused of 3 replayed");
