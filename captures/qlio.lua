@@ -270,6 +270,24 @@ end
 
 -- ---- Bodies ----
 
+-- Whether the 3x3 block of a row-major [R | t] (m[0..11]) is a rotation: R^T R = I and det R = 1
+-- within 1e-6, as the decoder's kRotationTolerance; false for NaN or infinite entries.
+local function is_rotation(m)
+  local function r(i, j) return m[4 * i + j] end
+  for j = 0, 2 do
+    for k = 0, 2 do
+      local dot = 0
+      for i = 0, 2 do dot = dot + r(i, j) * r(i, k) end
+      local want = (j == k) and 1 or 0
+      if not (math.abs(dot - want) <= 1e-6) then return false end
+    end
+  end
+  local det = r(0, 0) * (r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1)) -
+              r(0, 1) * (r(1, 0) * r(2, 2) - r(1, 2) * r(2, 0)) +
+              r(0, 2) * (r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0))
+  return math.abs(det - 1) <= 1e-6
+end
+
 -- HANDSHAKE: the quantizer (30 bytes), the two sessions (2 x u32), T_body_lidar (12 x f64,
 -- row-major [R | t]).
 local kHandshakeBytes = 30 + 8 + 96
@@ -287,8 +305,14 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
   tree:add(F.coprocessor_session, tvb(offset + 30, 4))
   tree:add(F.host_session, tvb(offset + 34, 4))
   local extrinsic = tree:add(qlio, tvb(offset + 38, 96), "T_body_lidar [R | t], row-major")
+  local m = {}
   for i = 0, 11 do
     extrinsic:add(F.extrinsic, tvb(offset + 38 + 8 * i, 8))
+    m[i] = tvb(offset + 38 + 8 * i, 8):float()
+  end
+  if not is_rotation(m) then
+    extrinsic:add_proto_expert_info(E.invalid,
+                                    "T_body_lidar rotation is not orthonormal with det +1")
   end
   local params = { l_p = tvb(offset, 1):uint(), l_n = tvb(offset + 1, 1):uint(),
                    l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 28, 1):uint() }
@@ -307,6 +331,11 @@ local function dissect_end(tvb, _, tree, offset)
   if not have(tvb, tree, offset, 8, "END") then return nil end
   tree:add(F.scans_replayed, tvb(offset, 4))
   tree:add(F.scans_fused, tvb(offset + 4, 4))
+  local replayed, fused = tvb(offset, 4):uint(), tvb(offset + 4, 4):uint()
+  if fused > replayed then
+    tree:add_proto_expert_info(E.invalid,
+                               string.format("%d scans fused of %d replayed", fused, replayed))
+  end
   return offset + 8
 end
 

@@ -1,6 +1,7 @@
 // captures/qlio.lua under tshark: captures written by link/capture.hpp carrying messages encoded by
 // protocol::encode, dissected field by field. The expected values are the ones put into the
 // messages (and the worked example of protocol/README.md), not the dissector's own arithmetic.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -558,7 +559,11 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
   std::vector<uint8_t> bad_prior = sent[2].bytes;  // POSE_RESPONSE with two motion samples
   const std::size_t l22 = 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 4 * 5;  // L(2, 2), the 6th entry
   ASSERT_LT(l22, bad_prior.size());
-  bad_prior[l22] |= 0x80;  // 3 -> -3
+  bad_prior[l22] |= 0x80;                              // 3 -> -3
+  std::vector<uint8_t> bad_extrinsic = sent[0].bytes;  // HANDSHAKE, T_body_lidar at byte 46
+  bad_extrinsic[8 + 38] ^= 0x40;                       // R(0, 0): cos 0.3 -> about 9e307
+  std::vector<uint8_t> bad_end = sent[7].bytes;        // END 200 replayed, 198 fused
+  bad_end[8 + 7] = 201;                                // 201 fused
   const std::string path = scratch.file("bad.pcapng");
   {
     PcapngWriter writer(path);
@@ -574,10 +579,18 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
     put({0x05, 0x11, 0x22, 0x00});  // code 5 needs 4 more bytes
     writer.write_packet(iface, kT0Ns, std::vector<uint8_t>{1, 1, 0, 0, 0, 0, 0, 9});  // length
     put(test::reference_uart_frame(bad_prior));
+    put(test::reference_uart_frame(bad_extrinsic));
+    put(test::reference_uart_frame(bad_end));
   }
   const std::vector<Record> r =
       dissect(scratch, path, {"qlio.type", "_ws.expert.message", "qlio.trailing"}, "");
-  ASSERT_EQ(r.size(), 6u);
+  ASSERT_EQ(r.size(), 8u);
+  // The messages the C++ decoder gives for the same bytes.
+  EXPECT_EQ(r[6].at("_ws.expert.message"), "T_body_lidar rotation is not orthonormal with det +1");
+  EXPECT_THAT(protocol::decode(bad_extrinsic, {}).error,
+              ::testing::HasSubstr("HANDSHAKE: T_body_lidar rotation is not orthonormal"));
+  EXPECT_EQ(r[7].at("_ws.expert.message"), "201 scans fused of 200 replayed");
+  EXPECT_EQ(protocol::decode(bad_end, {}).error, "END: 201 scans fused of 200 replayed");
   EXPECT_EQ(r[5].at("_ws.expert.message"), "prior_pose_sqrt_cov diagonal 2 is not positive");
   EXPECT_EQ(r[0].at("_ws.expert.message"), "");
   EXPECT_EQ(r[1].at("_ws.expert.message"), "MEASUREMENTS: group 1 truncated in the key");
