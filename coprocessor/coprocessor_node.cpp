@@ -132,7 +132,7 @@ Bytes Coprocessor::handshake() {
 }
 
 std::vector<Bytes> Coprocessor::on_scan(const common::LidarScan& scan) {
-  if (!linked_) {
+  if (!linked()) {
     ++scans_before_link_;
     return {};
   }
@@ -264,7 +264,6 @@ std::vector<Bytes> Coprocessor::on_acknowledgement(const protocol::Handshake& ac
     return {};
   }
   host_session_ = ack.host_session;
-  linked_ = true;
   return {};
 }
 

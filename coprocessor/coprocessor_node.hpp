@@ -131,7 +131,7 @@ class Coprocessor {
   /// so that every scan ends inserted or abandoned.
   void abandon_pending();
 
-  bool linked() const { return linked_; }
+  bool linked() const { return host_session_.has_value(); }
   /// Why this link cannot run, once the host's messages showed it (an acknowledgement of a
   /// second co-processor or from a second host, a second answer to one POSE_REQUEST, or a host
   /// whose LiDAR extrinsic differs); empty while none did.
@@ -181,8 +181,7 @@ class Coprocessor {
   Clock clock_;
   LocalMap map_;
   PlaneAssociator associator_;
-  bool linked_ = false;
-  std::optional<uint32_t> host_session_;      ///< of the first acknowledgement
+  std::optional<uint32_t> host_session_;      ///< of the first acknowledgement: linked
   std::optional<uint32_t> last_answered_id_;  ///< the last scan a POSE_RESPONSE answered
   std::string conflict_;
   uint16_t seq_ = 0;

@@ -86,7 +86,7 @@ std::vector<protocol::MotionSample> HostNode::motion_samples(
 
 Bytes HostNode::encode(protocol::Body body, uint32_t scan_id) {
   return protocol::encode(protocol::make_message(std::move(body), seq_++, scan_id),
-                          params_ ? *params_ : protocol::QuantizerParams{});
+                          handshake_ ? handshake_->params : protocol::QuantizerParams{});
 }
 
 void HostNode::reject(std::string error) {
@@ -115,7 +115,7 @@ std::vector<Bytes> HostNode::on_imu(const common::ImuSample& sample) {
 std::vector<Bytes> HostNode::answer_ready() {
   std::vector<Bytes> out;
   if (!filter_.initialized() || !conflict_.empty()) return out;
-  if (params_ && !acked_) {
+  if (handshake_ && !acked_) {
     out.push_back(acknowledgement());
     acked_ = true;
   }
@@ -159,7 +159,8 @@ std::vector<Bytes> HostNode::answer_ready() {
 
 std::vector<Bytes> HostNode::on_message(std::span<const uint8_t> bytes) {
   const double t0 = now();
-  auto decoded = protocol::decode(bytes, params_ ? *params_ : protocol::QuantizerParams{});
+  auto decoded =
+      protocol::decode(bytes, handshake_ ? handshake_->params : protocol::QuantizerParams{});
   const double decode_s = now() - t0;
   if (!decoded.message) {
     reject("host: " + decoded.error);
@@ -170,7 +171,7 @@ std::vector<Bytes> HostNode::on_message(std::span<const uint8_t> bytes) {
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
     return on_handshake(*handshake);
   }
-  if (!params_) {
+  if (!handshake_) {
     reject(fmt::format("host: {} before the handshake", protocol::to_string(message.header.type)));
     return {};
   }
@@ -198,15 +199,14 @@ std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) 
         handshake.host_session, config_.session);
     return {};
   }
-  if (coprocessor_session_ && *coprocessor_session_ != handshake.coprocessor_session) {
+  if (handshake_ && handshake_->coprocessor_session != handshake.coprocessor_session) {
     conflict_ = fmt::format(
         "host: a HANDSHAKE of co-processor session {:08x} while session {:08x} runs: two "
         "co-processors on one link, or the co-processor restarted (restart the host with it)",
-        handshake.coprocessor_session, *coprocessor_session_);
+        handshake.coprocessor_session, handshake_->coprocessor_session);
     return {};
   }
-  coprocessor_session_ = handshake.coprocessor_session;
-  params_ = handshake.params;
+  handshake_ = handshake;
   acked_ = false;
   if (const std::string d =
           protocol::extrinsic_difference(config_.T_body_lidar, handshake.T_body_lidar);
@@ -222,9 +222,7 @@ std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) 
 }
 
 Bytes HostNode::acknowledgement() {
-  return encode(protocol::acknowledgement({*params_, *coprocessor_session_}, config_.session,
-                                          config_.T_body_lidar),
-                0);
+  return encode(protocol::acknowledgement(*handshake_, config_.session, config_.T_body_lidar), 0);
 }
 
 Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t bytes,
@@ -243,8 +241,8 @@ Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t
   report.message_bytes = bytes;
   report.groups = measurements.groups.size();
   const double t0 = now();
-  const auto residuals =
-      dequantize_measurements(measurements, *params_, config_.T_body_lidar, message.header.scan_id);
+  const auto residuals = dequantize_measurements(measurements, handshake_->params,
+                                                 config_.T_body_lidar, message.header.scan_id);
   report.measurements = residuals.size();
   const double t_dequantized = now();
   QuantizedUpdateConfig update = config_.update;

@@ -130,9 +130,9 @@ class HostNode {
   HostNodeConfig config_;
   Clock clock_;
   HostFilter filter_;
-  std::optional<protocol::QuantizerParams> params_;
+  /// The co-processor's HANDSHAKE (quantizer parameters, session), once one came.
+  std::optional<protocol::Handshake> handshake_;
   bool acked_ = false;
-  std::optional<uint32_t> coprocessor_session_;  ///< of the first HANDSHAKE
   std::string conflict_;
   uint16_t seq_ = 0;
   std::deque<Request> requests_;
