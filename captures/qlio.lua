@@ -20,7 +20,7 @@ local kCrcLittleEndian = true
 local kCrcBytes = 4
 local kHeaderBytes = 8
 local kPoseBytes = 56
-local kProtocolVersion = 6
+local kProtocolVersion = 7
 local kMaxMotionSamples = 16
 local kMotionSampleBytes = 28
 local kFloatMeasurementBytes = 28
@@ -68,6 +68,8 @@ local F = {
   host_session = ProtoField.uint32("qlio.handshake.host_session",
                                    "Host session (0: the co-processor's HANDSHAKE)", base.HEX),
   extrinsic = ProtoField.double("qlio.handshake.T_body_lidar", "T_body_lidar entry"),
+  data_fingerprint = ProtoField.uint64("qlio.handshake.data_fingerprint",
+                                       "Data fingerprint (0: none to compare)", base.HEX),
   scans_replayed = ProtoField.uint32("qlio.end.scans_replayed", "Scans replayed"),
   scans_fused = ProtoField.uint32("qlio.end.scans_fused", "Scans fused"),
   t_k = ProtoField.int64("qlio.t_k", "t_k [ns]"),
@@ -289,8 +291,8 @@ local function is_rotation(m)
 end
 
 -- HANDSHAKE: the quantizer (30 bytes), the two sessions (2 x u32), T_body_lidar (12 x f64,
--- row-major [R | t]).
-local kHandshakeBytes = 30 + 8 + 96
+-- row-major [R | t]), the replayed data's fingerprint (u64).
+local kHandshakeBytes = 30 + 8 + 96 + 8
 local function dissect_handshake(tvb, pinfo, tree, offset)
   if not have(tvb, tree, offset, kHandshakeBytes, "HANDSHAKE") then return nil end
   tree:add(F.l_p, tvb(offset, 1))
@@ -314,6 +316,7 @@ local function dissect_handshake(tvb, pinfo, tree, offset)
     extrinsic:add_proto_expert_info(E.invalid,
                                     "T_body_lidar rotation is not orthonormal with det +1")
   end
+  tree:add(F.data_fingerprint, tvb(offset + 134, 8))
   local params = { l_p = tvb(offset, 1):uint(), l_n = tvb(offset + 1, 1):uint(),
                    l_z = tvb(offset + 2, 1):uint(), encoding = tvb(offset + 28, 1):uint() }
   local valid = params.l_p >= 1 and params.l_p <= 16 and params.l_n >= 1 and params.l_n <= 8 and

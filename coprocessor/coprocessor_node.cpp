@@ -127,7 +127,8 @@ Bytes Coprocessor::encode(protocol::Body body, uint32_t scan_id) {
 }
 
 Bytes Coprocessor::handshake() {
-  return encode(protocol::Handshake{config_.quantizer, config_.session, 0, config_.T_body_lidar},
+  return encode(protocol::Handshake{config_.quantizer, config_.session, 0, config_.T_body_lidar,
+                                    config_.data_fingerprint},
                 0);
 }
 
@@ -261,6 +262,13 @@ std::vector<Bytes> Coprocessor::on_acknowledgement(const protocol::Handshake& ac
       !d.empty()) {
     set_conflict("the host's T_body_lidar differs from ours " + d +
                  ": the two ends run different profiles");
+    return {};
+  }
+  if (protocol::different_data(config_.data_fingerprint, ack.data_fingerprint)) {
+    set_conflict(fmt::format(
+        "the host replays other data (fingerprint {:016x}; ours: {:016x}): the two ends were "
+        "given different bags or sequences",
+        ack.data_fingerprint, config_.data_fingerprint));
     return {};
   }
   host_session_ = ack.host_session;

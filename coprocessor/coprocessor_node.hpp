@@ -49,6 +49,9 @@ struct CoprocessorConfig {
   /// This run's id in the HANDSHAKE, which the host echoes (the daemon draws it at random, so
   /// that acknowledgements for another co-processor on the same link show).
   uint32_t session = 0;
+  /// The replayed data's fingerprint (dataset::FingerprintedSource) in the HANDSHAKE, so that a
+  /// host replaying other data shows; 0: none (live sensors, in-process runs).
+  uint64_t data_fingerprint = 0;
 };
 
 /// Why the co-processor gave up on a scan (split mode). Abandoned scans are never inserted into

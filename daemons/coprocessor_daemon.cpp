@@ -335,6 +335,7 @@ CoprocessorDaemonReport CoprocessorDaemon::report() const {
   r.linked = node_.linked();
   r.all_accounted = accounted_at_end_;
   r.conflict = node_.conflict();
+  r.data_fingerprint = config_.node.data_fingerprint;
   r.ends_sent = ends_sent_;
   r.end_acknowledged = end_acknowledged_;
   std::vector<double> latencies;

@@ -18,6 +18,7 @@
 #include "daemons/coprocessor_daemon.hpp"
 #include "daemons/host_daemon.hpp"
 #include "dataset/bag_source.hpp"
+#include "dataset/replay_fingerprint.hpp"
 #include "dataset/sim_source.hpp"
 #include "link/can_bus_client.hpp"
 #include "link/capture.hpp"
@@ -298,12 +299,13 @@ int run_coprocessor_daemon(const DaemonOptions& o) {
   config.node.session = random_session();
   config.replay = replay_config(o);
   config.ping_period_s = o.ping_period_s;
-  auto source = open_source(o.source, profile, o.duration_s);
+  dataset::FingerprintedSource source(open_source(o.source, profile, o.duration_s));
+  config.node.data_fingerprint = source.fingerprint();
   common::make_output_dir(o.out_dir);  // a bad --out fails before the run, not after it
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kCoprocessor, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());
-  CoprocessorDaemon daemon(io, *transport, *source, config);
+  CoprocessorDaemon daemon(io, *transport, source, config);
   const bool signalled = run_until_done(io, daemon);
   const CoprocessorDaemonReport report = daemon.report();
   write_json(std::filesystem::path(o.out_dir) / "coprocessor_report.json", to_json(report));
@@ -323,14 +325,15 @@ int run_host_daemon(const DaemonOptions& o) {
   config.node = pipeline::host_node_config(daemon_run_config(profile, o.mode));
   config.node.session = random_session();
   config.replay = replay_config(o);
-  auto source = open_source(o.source, profile, o.duration_s);
+  dataset::FingerprintedSource source(open_source(o.source, profile, o.duration_s));
+  config.node.data_fingerprint = source.fingerprint();
   common::make_output_dir(o.out_dir);  // a bad --out fails before the run, not after it
   boost::asio::io_context io;
   auto transport = open_transport(io, o.link, NodeRole::kHost, o.role, o.capture, o.isotp);
   write_ready_file(o.ready_file, transport->describe());
   fmt::print(stderr, "qlio-host: waiting for the co-processor's HANDSHAKE on {}\n",
              transport->describe());
-  HostDaemon daemon(io, *transport, *source, config);
+  HostDaemon daemon(io, *transport, source, config);
   const bool signalled = run_until_done(io, daemon);
   const HostDaemonReport report = daemon.report();
   write_host_outputs(o.out_dir, report);

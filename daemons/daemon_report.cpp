@@ -1,5 +1,7 @@
 #include "daemons/daemon_report.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -69,6 +71,7 @@ void add_to_json(nlohmann::json& json, const DaemonLinkReport& r) {
   json["timed_out"] = r.timed_out;
   json["link_ended"] = r.link_ended;
   json["conflict"] = r.conflict;
+  json["data_fingerprint"] = fmt::format("{:016x}", r.data_fingerprint);
   json["max_replay_late_ms"] = r.max_replay_late_ms;
   json["replay_start_steady_ns"] = r.replay_start_steady_ns;
 }

@@ -35,9 +35,12 @@ struct DaemonLinkReport {
   uint64_t sends_lost = 0;  ///< sends the link lost (ISO-TP N_Bs: no flow control)
   bool timed_out = false;   ///< ended by the drain timeout, not by the peer closing the link
   bool link_ended = false;  ///< the peer or the transport closed the link (not this daemon)
-  /// Why the link could not run (a second node on it, or the two ends' LiDAR extrinsics
-  /// differ: the node's conflict()); empty when nothing showed.
+  /// Why the link could not run (a second node on it, or the two ends' LiDAR extrinsics or
+  /// replayed data differ: the node's conflict()); empty when nothing showed.
   std::string conflict;
+  /// This end's replayed data in its HANDSHAKE (dataset::FingerprintedSource; JSON: 16 hex
+  /// digits, as the conflict names them).
+  uint64_t data_fingerprint = 0;
   double max_replay_late_ms = 0.0;
   /// When the replay clock started, on this machine's steady clock (steady_ns; compares two
   /// processes on one machine only; 0: it never started).

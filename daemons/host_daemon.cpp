@@ -153,6 +153,7 @@ HostDaemonReport HostDaemon::report() const {
   r.pings_answered = pings_answered_;
   r.replay_started = replay_started_;
   r.conflict = node_.conflict();
+  r.data_fingerprint = config_.node.data_fingerprint;
   r.coprocessor_end = coprocessor_end_;
   std::vector<double> update_ms;
   for (const auto& s : reports_) {

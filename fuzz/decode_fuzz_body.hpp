@@ -94,6 +94,7 @@ inline std::vector<std::vector<uint8_t>> seed_messages() {
   add(Handshake{dithered}, all[0], 9);
   Handshake acknowledged{hs, 0x1234, 0x5678, Eigen::Isometry3d::Identity()};  // v6: the sessions
   acknowledged.T_body_lidar.translation() = Eigen::Vector3d(0.1, 0.0, -0.2);  // and the extrinsic
+  acknowledged.data_fingerprint = 0x0123456789ABCDEF;                         // v7: the data
   add(acknowledged, all[0], 10);
   add(End{200, 199}, all[0], 11);
   add(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}, all[0], 2);

@@ -213,8 +213,15 @@ std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) 
       !d.empty()) {
     conflict_ = "host: the co-processor's T_body_lidar differs from this host's " + d +
                 ": the two ends run different profiles";
-    // Acknowledged all the same (with this host's extrinsic), so that the co-processor names
-    // the difference too instead of waiting for an answer.
+  } else if (protocol::different_data(config_.data_fingerprint, handshake.data_fingerprint)) {
+    conflict_ = fmt::format(
+        "host: the co-processor replays other data (fingerprint {:016x}; this host's: {:016x}): "
+        "the two ends were given different bags or sequences",
+        handshake.data_fingerprint, config_.data_fingerprint);
+  }
+  if (!conflict_.empty()) {
+    // Acknowledged all the same (with this host's extrinsic and fingerprint), so that the
+    // co-processor names the difference too instead of waiting for an answer.
     acked_ = true;
     return {acknowledgement()};
   }
@@ -222,7 +229,9 @@ std::vector<Bytes> HostNode::on_handshake(const protocol::Handshake& handshake) 
 }
 
 Bytes HostNode::acknowledgement() {
-  return encode(protocol::acknowledgement(*handshake_, config_.session, config_.T_body_lidar), 0);
+  return encode(protocol::acknowledgement(*handshake_, config_.session, config_.T_body_lidar,
+                                          config_.data_fingerprint),
+                0);
 }
 
 Bytes HostNode::apply_measurements(const protocol::Message& message, std::size_t bytes,

@@ -39,6 +39,9 @@ struct HostNodeConfig {
   /// This host's id in its acknowledgement, nonzero (0 marks a co-processor's HANDSHAKE; the
   /// daemon draws it at random, so that a second host on the link shows).
   uint32_t session = 1;
+  /// The replayed data's fingerprint (dataset::FingerprintedSource) in the acknowledgement, so
+  /// that a co-processor replaying other data shows; 0: none (live sensors, in-process runs).
+  uint64_t data_fingerprint = 0;
 };
 
 /// The lower Cholesky factor of belief.P's pose block [dp, dtheta], as POSE_RESPONSE carries it;
@@ -92,10 +95,10 @@ class HostNode {
   const HostFilter& filter() const { return filter_; }
   bool linked() const { return acked_; }
   /// Why this link cannot run, once a HANDSHAKE showed it (another co-processor session or
-  /// another host's acknowledgement on the link, or a co-processor whose LiDAR extrinsic
-  /// differs); empty while none did. The first finding stays; the node answers nothing more
-  /// (but the acknowledgement that tells the co-processor of a different extrinsic), and the
-  /// driver ends the run on it.
+  /// another host's acknowledgement on the link, or a co-processor whose LiDAR extrinsic or
+  /// replayed data differs); empty while none did. The first finding stays; the node answers
+  /// nothing more (but the acknowledgement that tells the co-processor of a different set-up),
+  /// and the driver ends the run on it.
   const std::string& conflict() const { return conflict_; }
   int64_t rejected_messages() const { return rejected_messages_; }
   const std::string& last_error() const { return last_error_; }
@@ -114,7 +117,7 @@ class HostNode {
   std::vector<Bytes> answer_ready();
   std::vector<Bytes> on_handshake(const protocol::Handshake& handshake);
   /// The acknowledgement of the co-processor's HANDSHAKE: its parameters and session, ours, and
-  /// this host's LiDAR extrinsic.
+  /// this host's LiDAR extrinsic and data fingerprint.
   Bytes acknowledgement();
   /// config_.motion_samples poses from the pose database, evenly spaced inside the response's
   /// (t_prev, t_k), relative to the prior T_world_body_k; fewer when the database lacks them.

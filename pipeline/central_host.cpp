@@ -89,7 +89,9 @@ std::vector<Bytes> CentralHost::on_message(std::span<const uint8_t> bytes) {
   const protocol::Message& message = *decoded.message;
   if (const auto* handshake = std::get_if<protocol::Handshake>(&message.body)) {
     params_ = handshake->params;
-    const protocol::Handshake ack = protocol::acknowledgement(*handshake, kSession, T_body_lidar_);
+    // In-process: one source feeds both ends, so the co-processor's fingerprint is ours.
+    const protocol::Handshake ack =
+        protocol::acknowledgement(*handshake, kSession, T_body_lidar_, handshake->data_fingerprint);
     return {protocol::encode(protocol::make_message(ack, seq_++, 0), params_)};
   }
   const auto* data = std::get_if<protocol::ScanData>(&message.body);

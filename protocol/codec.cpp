@@ -205,6 +205,7 @@ void write_body(BitWriter& w, const Body& body, const QuantizerParams& params) {
           w.write_u32(b.coprocessor_session);
           w.write_u32(b.host_session);
           write_extrinsic(w, b.T_body_lidar, "HANDSHAKE");
+          w.write_u64(b.data_fingerprint);
         } else if constexpr (std::is_same_v<T, PoseRequest>) {
           w.write_i64(b.t_k.ns);
         } else if constexpr (std::is_same_v<T, PoseResponse>) {
@@ -270,6 +271,7 @@ class BodyReader {
   bool u8(uint8_t& out, const std::string& field) { return get(r_.read_u8(), out, field); }
   bool u16(uint16_t& out, const std::string& field) { return get(r_.read_u16(), out, field); }
   bool u32(uint32_t& out, const std::string& field) { return get(r_.read_u32(), out, field); }
+  bool u64(uint64_t& out, const std::string& field) { return get(r_.read_u64(), out, field); }
   bool f32(float& out, const std::string& field) { return get(r_.read_f32(), out, field); }
   bool f64(double& out, const std::string& field) { return get(r_.read_f64(), out, field); }
   bool stamp(common::Stamp& out, const std::string& field) { return i64(out.ns, field); }
@@ -376,7 +378,8 @@ bool read_handshake(BodyReader& r, Handshake& out) {
       !r.f64(p.r_thr_m, "r_thr_m") || !r.f64(p.r_gate_m, "r_gate_m") || !r.u8(mode, "mode") ||
       !r.u8(encoding, "encoding") || !r.u8(dither, "dither") ||
       !r.u32(out.coprocessor_session, "coprocessor_session") ||
-      !r.u32(out.host_session, "host_session") || !read_extrinsic(r, out.T_body_lidar)) {
+      !r.u32(out.host_session, "host_session") || !read_extrinsic(r, out.T_body_lidar) ||
+      !r.u64(out.data_fingerprint, "data_fingerprint")) {
     return false;
   }
   if (dither > 1) return r.fail("dither flag " + std::to_string(dither) + " is not 0 or 1");

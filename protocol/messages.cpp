@@ -58,11 +58,16 @@ std::string extrinsic_difference(const Eigen::Isometry3d& ours, const Eigen::Iso
 }
 
 Handshake acknowledgement(const Handshake& received, uint32_t host_session,
-                          const Eigen::Isometry3d& T_body_lidar) {
+                          const Eigen::Isometry3d& T_body_lidar, uint64_t data_fingerprint) {
   Handshake ack = received;
   ack.host_session = host_session;
   ack.T_body_lidar = T_body_lidar;
+  ack.data_fingerprint = data_fingerprint;
   return ack;
+}
+
+bool different_data(uint64_t ours, uint64_t theirs) {
+  return ours != 0 && theirs != 0 && ours != theirs;
 }
 
 MessageType type_of(const Body& body) {

@@ -16,12 +16,13 @@
 namespace qlio::protocol {
 
 /// The QLIO wire protocol between the co-processor and the host (bit layout: protocol/README.md).
-inline constexpr uint8_t kProtocolVersion = 6;  ///< 2: POSE_RESPONSE carries intra-scan motion;
+inline constexpr uint8_t kProtocolVersion = 7;  ///< 2: POSE_RESPONSE carries intra-scan motion;
                                                 ///< 3: HANDSHAKE carries the residual gate;
                                                 ///< 4: POSE_RESPONSE carries the prior's spread;
                                                 ///< 5: HANDSHAKE carries the residual dither;
                                                 ///< 6: HANDSHAKE carries the sessions and the
-                                                ///< LiDAR extrinsic; END
+                                                ///< LiDAR extrinsic; END;
+                                                ///< 7: HANDSHAKE carries the data fingerprint
 
 enum class MessageType : uint8_t {
   kHandshake = 1,
@@ -103,9 +104,12 @@ struct Handshake {
   uint32_t coprocessor_session = 0;
   uint32_t host_session = 0;  ///< 0: sent by the co-processor; else the acknowledging host's id
   Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
+  /// The sender's replayed data (dataset::FingerprintedSource); 0: none to compare (live sensors)
+  uint64_t data_fingerprint = 0;
   bool operator==(const Handshake& o) const {
     return params == o.params && coprocessor_session == o.coprocessor_session &&
-           host_session == o.host_session && T_body_lidar.matrix() == o.T_body_lidar.matrix();
+           host_session == o.host_session && T_body_lidar.matrix() == o.T_body_lidar.matrix() &&
+           data_fingerprint == o.data_fingerprint;
   }
 };
 
@@ -225,9 +229,13 @@ struct Message {
 };
 
 /// A host's acknowledgement of `received`: its quantizer parameters and co-processor session,
-/// the host's session (nonzero) and the host's LiDAR extrinsic.
+/// the host's session (nonzero), the host's LiDAR extrinsic and the host's data fingerprint.
 Handshake acknowledgement(const Handshake& received, uint32_t host_session,
-                          const Eigen::Isometry3d& T_body_lidar);
+                          const Eigen::Isometry3d& T_body_lidar, uint64_t data_fingerprint);
+
+/// True when both data fingerprints are set and differ: the two ends replay different data. 0 on
+/// either side means nothing to compare.
+bool different_data(uint64_t ours, uint64_t theirs);
 
 /// How far `theirs` lies from `ours` ("by 12 mm and 0.5 deg", 3 significant digits), or empty when
 /// the two agree to kExtrinsicTolerance (1e-9 m, 1e-9 rad): both ends parse one profile into

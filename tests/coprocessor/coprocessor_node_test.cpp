@@ -370,6 +370,24 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
   EXPECT_FALSE(linked);
   EXPECT_NE(why.find("T_body_lidar differs from ours by 12 mm and 0.5 deg"), std::string::npos)
       << why;
+
+  // A host replaying other data; a host with no fingerprint (live sensors) is not compared.
+  config_.data_fingerprint = 0xd02;
+  protocol::Handshake elsewhere{params(), 0x1111, kHostSession, config_.T_body_lidar, 0xd10};
+  std::tie(why, linked) = conflict_of({host_message(elsewhere, 0, params())});
+  EXPECT_FALSE(linked);
+  EXPECT_NE(why.find("the host replays other data (fingerprint 0000000000000d10; ours: "
+                     "0000000000000d02): the two ends were given different bags or sequences"),
+            std::string::npos)
+      << why;
+  elsewhere.data_fingerprint = 0xd02;
+  EXPECT_EQ(conflict_of({host_message(elsewhere, 0, params())}), std::pair(std::string(), true));
+  elsewhere.data_fingerprint = 0;
+  EXPECT_EQ(conflict_of({host_message(elsewhere, 0, params())}), std::pair(std::string(), true));
+  const protocol::DecodeResult ours = protocol::decode(Coprocessor(config_).handshake(), {});
+  ASSERT_TRUE(ours) << ours.error;
+  EXPECT_EQ(std::get<protocol::Handshake>(ours.message->body).data_fingerprint, 0xd02u)
+      << "our HANDSHAKE carries ours";
 }
 
 TEST_F(CoprocessorRoom, ASecondAnswerToOneRequestIsASecondHost) {

@@ -324,6 +324,28 @@ TEST_F(HostNodeFlow, HandshakesShowingASecondNodeOrAnotherSetUpAreConflicts) {
         << node.conflict();
     EXPECT_TRUE(feed(node, 0, 100).empty()) << "no second acknowledgement";
   }
+  {  // A co-processor replaying other data: acknowledged with ours, so it names it too.
+    config_.data_fingerprint = 0xd02;
+    HostNode node(config_);
+    const std::vector<Bytes> out = node.on_message(coprocessor_message(
+        protocol::Handshake{params_, kSession, 0, config_.T_body_lidar, 0xd10}, 0, params_));
+    ASSERT_EQ(out.size(), 1u);
+    EXPECT_EQ(std::get<protocol::Handshake>(decoded(out[0], params_).body).data_fingerprint,
+              0xd02u);
+    EXPECT_NE(node.conflict().find("co-processor replays other data (fingerprint "
+                                   "0000000000000d10; this host's: 0000000000000d02)"),
+              std::string::npos)
+        << node.conflict();
+    EXPECT_TRUE(feed(node, 0, 100).empty()) << "no second acknowledgement";
+  }
+  for (const uint64_t theirs : {uint64_t{0xd02}, uint64_t{0}}) {  // the same data, or none sent
+    HostNode node(config_);
+    node.on_message(coprocessor_message(
+        protocol::Handshake{params_, kSession, 0, config_.T_body_lidar, theirs}, 0, params_));
+    ASSERT_EQ(feed(node, 0, 100).size(), 1u) << std::hex << theirs;
+    EXPECT_EQ(node.conflict(), "") << std::hex << theirs;
+    EXPECT_TRUE(node.linked());
+  }
 }
 
 TEST_F(HostNodeFlow, PoseRequestsUpdatesAndStateUpdatesInOrder) {

@@ -124,8 +124,9 @@ std::vector<Sent> conversation() {
   scan.codec = protocol::ScanCodec::kInt8MinMax;
   scan.payload = {0xCA, 0xFE, 0x00, 0x01};
   return {
-      {encode(protocol::Handshake{params, 0xC0DE0001, 0, yaw_pose(kYawRad, {0.25, 0.0, -0.5})}, 1,
-              0),
+      {encode(protocol::Handshake{params, 0xC0DE0001, 0, yaw_pose(kYawRad, {0.25, 0.0, -0.5}),
+                                  0xFEEDFACE01234567},
+              1, 0),
        true},
       {encode(protocol::PoseRequest{common::Stamp::from_ns(kTkNs)}, 2, 7), true},
       {encode(response, 11, 7), false},
@@ -156,6 +157,7 @@ const std::vector<std::string> kFields = {
     "qlio.handshake.coprocessor_session",
     "qlio.handshake.host_session",
     "qlio.handshake.T_body_lidar",
+    "qlio.handshake.data_fingerprint",
     "qlio.end.scans_replayed",
     "qlio.end.scans_fused",
     "qlio.pose.q_w",
@@ -221,6 +223,7 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[0].at("qlio.handshake.encoding"), "0");
   EXPECT_EQ(r[0].at("qlio.handshake.coprocessor_session"), "0xc0de0001");
   EXPECT_EQ(r[0].at("qlio.handshake.host_session"), "0x00000000");
+  EXPECT_EQ(r[0].at("qlio.handshake.data_fingerprint"), "0xfeedface01234567");
   // [R | t] row-major of a yaw of 0.3 rad: cos, -sin, 0, t_x, sin, cos, 0, t_y, 0, 0, 1, t_z.
   const std::string extrinsic = r[0].at("qlio.handshake.T_body_lidar");
   std::vector<double> entries;

@@ -47,7 +47,7 @@ Measurements tiny_measurements() {
 // Hand-packed: key 101101, gamma(2) 010, [01 0011 1111 1000], [10 0000 0001 0010],
 // key 000111, gamma(1) 1, [11 1010 0101 1100]: 58 bits, 6 zero pad bits.
 const Bytes kTinyMeasurements = {
-    0x06, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v6, MEASUREMENTS, seq, scan 7
+    0x07, 0x04, 0x01, 0x02, 0x00, 0x00, 0x00, 0x07,  // header: v7, MEASUREMENTS, seq, scan 7
     0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x03, 0xE8,  // t_k = 1000 ns
     0x00, 0x02,                                      // 2 groups
     0xB5, 0x27, 0xF1, 0x00, 0x90, 0xFE, 0x97, 0x00,  // the bit-packed groups
@@ -73,7 +73,7 @@ TEST(Codec, TinyMeasurementsMatchTheHandPackedBytes) {
 
 TEST(Codec, HeartbeatBytes) {
   const Bytes bytes = encode(make(Heartbeat{common::Stamp{-2}}, 5, 9), {});
-  EXPECT_EQ(bytes, (Bytes{0x06, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
+  EXPECT_EQ(bytes, (Bytes{0x07, 0x06, 0x00, 0x05, 0x00, 0x00, 0x00, 0x09, 0xFF, 0xFF, 0xFF, 0xFF,
                           0xFF, 0xFF, 0xFF, 0xFE}));
 }
 
@@ -82,13 +82,13 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   p.mode = RqMode::kResidualVector;
   p.encoding = MeasurementEncoding::kFloat32;
   p.r_gate_m = 0.1;
-  Handshake hs{p, 0x01020304, 0xA0B0C0D0, Eigen::Isometry3d::Identity()};
+  Handshake hs{p, 0x01020304, 0xA0B0C0D0, Eigen::Isometry3d::Identity(), 0x0102030405060708};
   hs.T_body_lidar.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
   hs.T_body_lidar.translation() = Eigen::Vector3d(0.05, -0.5, 0.125);
   const Bytes bytes = encode(make(hs, 1, 0), {});
-  ASSERT_EQ(bytes.size(), 8u + 30u + 8u + 96u);
+  ASSERT_EQ(bytes.size(), 8u + 30u + 8u + 96u + 8u);
   EXPECT_EQ(Bytes(bytes.begin(), bytes.begin() + 46),
-            (Bytes{0x06, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
+            (Bytes{0x07, 0x01, 0x00, 0x01, 0x00, 0x00, 0x00, 0x00,  // header
                    0x0C, 0x03, 0x02,                                // l_p l_n l_z
                    0x40, 0x69, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,  // 200.0
                    0x3F, 0xB4, 0x7A, 0xE1, 0x47, 0xAE, 0x14, 0x7B,  // 0.08
@@ -103,6 +103,9 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
       EXPECT_EQ(*extrinsic.read_f64(), hs.T_body_lidar.matrix()(row, col)) << row << col;
     }
   }
+  EXPECT_EQ(Bytes(bytes.end() - 8, bytes.end()),
+            (Bytes{0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x08}))
+      << "the data fingerprint, u64 big-endian";
   const DecodeResult r = decode(bytes, QuantizerParams{});
   ASSERT_TRUE(r) << r.error;
   EXPECT_EQ(std::get<Handshake>(r.message->body), hs) << "exact, the extrinsic included";
@@ -110,7 +113,7 @@ TEST(Codec, HandshakeBytesAndRoundTrip) {
   QuantizerParams dithered;  // kNormal
   dithered.dither = true;
   Bytes with_dither = encode(make(Handshake{dithered}, 1, 0), {});
-  ASSERT_EQ(with_dither.size(), 8u + 30u + 8u + 96u);
+  ASSERT_EQ(with_dither.size(), 8u + 30u + 8u + 96u + 8u);
   EXPECT_EQ(with_dither[8 + 29], 0x01);
   const DecodeResult d = decode(with_dither, QuantizerParams{});
   ASSERT_TRUE(d) << d.error;
@@ -162,7 +165,7 @@ TEST(Codec, EveryTypeRoundTripsWithItsExactSize) {
     std::size_t size;
   };
   const Case cases[] = {
-      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 3 + 8 + 96},
+      {make(Handshake{tiny_params()}), {}, 8 + 3 + 24 + 3 + 8 + 96 + 8},
       {make(End{200, 198}), {}, 8 + 8},
       {make(PoseRequest{common::Stamp{1'700'000'000'123'456'789}}), {}, 16},
       {make(response), {}, 8 + 16 + 2 * 56 + 1 + 2 * 28 + 1 + 21 * 4},
@@ -255,17 +258,19 @@ TEST(Codec, TruncationErrorsNameTheField) {
 TEST(Codec, RejectsBadVersionAndType) {
   Bytes bytes = kTinyMeasurements;
   bytes[0] = 1;  // version 1 had no motion samples in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 6)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 1 (expected 7)");
   bytes[0] = 2;  // version 2 had no residual gate in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 6)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 2 (expected 7)");
   bytes[0] = 3;  // version 3 had no prior spread in POSE_RESPONSE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 6)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 3 (expected 7)");
   bytes[0] = 4;  // version 4 had no dither flag in HANDSHAKE
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 6)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 4 (expected 7)");
   bytes[0] = 5;  // version 5 had no sessions nor extrinsic in HANDSHAKE, and no END
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 5 (expected 6)");
-  bytes[0] = 7;
-  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 7 (expected 6)");
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 5 (expected 7)");
+  bytes[0] = 6;  // version 6 had no data fingerprint in HANDSHAKE
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 6 (expected 7)");
+  bytes[0] = 8;
+  EXPECT_EQ(decode_error(bytes, tiny_params()), "unsupported protocol version 8 (expected 7)");
   for (uint8_t type : {0, 9, 255}) {
     bytes = kTinyMeasurements;
     bytes[1] = type;

@@ -40,17 +40,26 @@ TEST(Messages, ExtrinsicDifferenceIsTheTranslationAndTheRotationAngleBetween) {
   EXPECT_EQ(extrinsic_difference(ours, nearly), "by 0.002 mm and 0 deg");
 }
 
-TEST(Messages, TheAcknowledgementCarriesTheHostsSessionAndExtrinsic) {
+TEST(Messages, TheAcknowledgementCarriesTheHostsSessionExtrinsicAndData) {
   QuantizerParams params;
   params.l_z = 3;
-  const Handshake received{params, 0xabc, 0, Eigen::Isometry3d::Identity()};
+  const Handshake received{params, 0xabc, 0, Eigen::Isometry3d::Identity(), 0x1111};
   Eigen::Isometry3d T_host = Eigen::Isometry3d::Identity();
   T_host.translation().z() = 0.1;
-  const Handshake ack = acknowledgement(received, 0x77, T_host);
+  const Handshake ack = acknowledgement(received, 0x77, T_host, 0x2222);
   EXPECT_EQ(ack.params, params);
   EXPECT_EQ(ack.coprocessor_session, 0xabcu);
   EXPECT_EQ(ack.host_session, 0x77u);
   EXPECT_EQ(ack.T_body_lidar.matrix(), T_host.matrix());
+  EXPECT_EQ(ack.data_fingerprint, 0x2222u);
+}
+
+TEST(Messages, DataDiffersOnlyWhenBothEndsHaveAFingerprint) {
+  EXPECT_TRUE(different_data(0x1234, 0x1235));
+  EXPECT_FALSE(different_data(0x1234, 0x1234));
+  EXPECT_FALSE(different_data(0, 0x1234)) << "0: live sensors, nothing to compare";
+  EXPECT_FALSE(different_data(0x1234, 0));
+  EXPECT_FALSE(different_data(0, 0));
 }
 
 }  // namespace
