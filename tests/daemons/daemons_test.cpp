@@ -15,11 +15,13 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iomanip>
 #include <iostream>
 #include <iterator>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <utility>
@@ -34,6 +36,7 @@
 #include "dataset/bag_source.hpp"
 #include "dataset/bag_writer.hpp"
 #include "dataset/metrics.hpp"
+#include "dataset/replay_fingerprint.hpp"
 #include "dataset/sim_source.hpp"
 #include "dataset/trajectory_io.hpp"
 #include "link/loopback_transport.hpp"
@@ -719,6 +722,63 @@ TEST(DaemonExecutables, ACoprocessorWithNoHostFailsAndSaysSo) {
   EXPECT_EQ(c["scans_fused"], 0);
   EXPECT_TRUE(c["timed_out"].get<bool>());
   EXPECT_GT(c["handshakes_sent"].get<int>(), 1);
+}
+
+std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+std::string hex16(uint64_t value) {
+  std::ostringstream out;
+  out << std::hex << std::setw(16) << std::setfill('0') << value;
+  return out.str();
+}
+
+// The host replays the day02 bag, the co-processor the day10 sequence (same profile, same start
+// stamp, same length): both name the other data by its fingerprint and stop, nothing fused.
+TEST(DaemonExecutables, EndsReplayingDifferentDataNameItAndStop) {
+  const auto out = fresh_dir("other_data");
+  std::filesystem::create_directories(out);
+  dataset::SimConfig day10 =
+      dataset::sim_config_for(pipeline::load_lio_profile("mcd-livox").dataset, "day10");
+  day10.duration_s = kBagDurationS;
+  const std::string ours = hex16(dataset::FingerprintedSource(open_bag()).fingerprint());
+  const std::string theirs = hex16(
+      dataset::FingerprintedSource(std::make_unique<dataset::SimSource>(day10)).fingerprint());
+  ASSERT_NE(ours, theirs);
+  PtyRelay relay;
+  const pid_t host = spawn("host",
+                           {"--link", "uart:" + relay.path(1) + "@921600", "--source",
+                            "bag:" + livox_bag().path.string(), "--out", (out / "host").string()},
+                           out / "host.txt");
+  ASSERT_GT(host, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const pid_t cop = spawn("coprocessor",
+                          {"--link", "uart:" + relay.path(0) + "@921600", "--source", "sim:day10",
+                           "--duration", "5", "--out", (out / "coprocessor").string()},
+                          out / "coprocessor.txt");
+  ASSERT_GT(cop, 0);
+  EXPECT_EQ(wait_exit(cop, 30.0), 2);
+  EXPECT_EQ(wait_exit(host, 30.0), 2);
+  const std::string host_err = read_text(out / "host.txt");
+  const std::string cop_err = read_text(out / "coprocessor.txt");
+  EXPECT_NE(host_err.find("the co-processor replays other data (fingerprint " + theirs +
+                          "; this host's: " + ours +
+                          "): the two ends were given different bags or sequences"),
+            std::string::npos)
+      << host_err;
+  EXPECT_NE(cop_err.find("the host replays other data (fingerprint " + ours + "; ours: " + theirs),
+            std::string::npos)
+      << cop_err;
+  const nlohmann::json c = read_json(out / "coprocessor" / "coprocessor_report.json");
+  const nlohmann::json h = read_json(out / "host" / "host_report.json");
+  EXPECT_EQ(c["data_fingerprint"], theirs);
+  EXPECT_EQ(h["data_fingerprint"], ours);
+  EXPECT_EQ(c["scans_fused"], 0);
+  EXPECT_EQ(h["scans_fused"], 0);
+  EXPECT_NE(c["conflict"].get<std::string>(), "");
+  EXPECT_NE(h["conflict"].get<std::string>(), "");
 }
 
 TEST(DaemonExecutables, BadSpecsAndMissingDevicesFailClearly) {
