@@ -22,7 +22,13 @@ class Fnv1a64 {
   uint64_t hash_ = kOffsetBasis;
 };
 
-uint64_t micro_units(double value) { return std::bit_cast<uint64_t>(std::llround(value * 1e6)); }
+/// The value in millionths, rounded; a value that many millionths do not fit in an int64 (or a
+/// NaN) counts by its bit pattern, so that every input hashes to something well defined.
+uint64_t micro_units(double value) {
+  constexpr double kLimit = 9e12;  // x 1e6 stays below 2^63
+  if (!(std::abs(value) < kLimit)) return std::bit_cast<uint64_t>(value);
+  return std::bit_cast<uint64_t>(std::llround(value * 1e6));
+}
 
 void add_sample(Fnv1a64& hash, const common::ImuSample& imu) {
   hash.add(std::bit_cast<uint64_t>(imu.stamp.ns));

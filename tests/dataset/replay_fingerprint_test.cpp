@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <memory>
 #include <set>
 #include <string>
@@ -130,6 +131,14 @@ TEST(ReplayFingerprint, CoversStampsExactlyAndReadingsToAMillionth) {
   auto changed = imu_run(20);
   std::get<ImuSample>(changed[15]).gyro_radps.y() += 2e-6;  // the 16th sample: still covered
   EXPECT_NE(fingerprint_of(std::make_unique<EventList>(changed)), f);
+  auto odd = imu_run(20);  // values no int64 of millionths holds count by their bits
+  std::get<ImuSample>(odd[2]).acc_mps2.x() = std::numeric_limits<double>::quiet_NaN();
+  std::get<ImuSample>(odd[3]).gyro_radps.y() = 1e300;
+  const uint64_t f_odd = fingerprint_of(std::make_unique<EventList>(odd));
+  EXPECT_EQ(fingerprint_of(std::make_unique<EventList>(odd)), f_odd);
+  EXPECT_NE(f_odd, f);
+  std::get<ImuSample>(odd[3]).gyro_radps.y() = -1e300;
+  EXPECT_NE(fingerprint_of(std::make_unique<EventList>(odd)), f_odd);
   auto beyond = imu_run(20);
   std::get<ImuSample>(beyond[16]).gyro_radps.y() += 1.0;  // the 17th: not covered
   EXPECT_EQ(fingerprint_of(std::make_unique<EventList>(beyond)), f);
