@@ -50,7 +50,7 @@ struct CoprocessorConfig {
   /// that acknowledgements for another co-processor on the same link show).
   uint32_t session = 0;
   /// The replayed data's fingerprint (dataset::FingerprintedSource) in the HANDSHAKE, so that a
-  /// host replaying other data shows; 0: none (live sensors, in-process runs).
+  /// host replaying other data shows; 0: none (in-process runs).
   uint64_t data_fingerprint = 0;
 };
 

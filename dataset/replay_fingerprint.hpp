@@ -22,7 +22,7 @@ struct ReplayFingerprintConfig {
 
 /// Another source, read ahead far enough to fingerprint its data: FNV-1a 64 over the first
 /// `imu_samples` IMU samples' stamps (ns, exact) and readings (rounded to 1e-6 m/s^2 and
-/// 1e-6 rad/s, so that a sim sequence computed by another libm gives the same fingerprint).
+/// 1e-6 rad/s, so that a sim sequence computed by another libm almost surely gives the same).
 /// Only the IMU samples count: they come first (a scan is available at its end) and are cheap,
 /// and two replays of one sequence that differ in its LiDAR would differ in their profiles, which
 /// the HANDSHAKE's extrinsic already compares. 0 when no IMU sample comes within `read_limit_s`

@@ -40,7 +40,7 @@ struct HostNodeConfig {
   /// daemon draws it at random, so that a second host on the link shows).
   uint32_t session = 1;
   /// The replayed data's fingerprint (dataset::FingerprintedSource) in the acknowledgement, so
-  /// that a co-processor replaying other data shows; 0: none (live sensors, in-process runs).
+  /// that a co-processor replaying other data shows; 0: none (in-process runs).
   uint64_t data_fingerprint = 0;
 };
 

@@ -104,7 +104,8 @@ struct Handshake {
   uint32_t coprocessor_session = 0;
   uint32_t host_session = 0;  ///< 0: sent by the co-processor; else the acknowledging host's id
   Eigen::Isometry3d T_body_lidar = Eigen::Isometry3d::Identity();
-  /// The sender's replayed data (dataset::FingerprintedSource); 0: none to compare (live sensors)
+  /// The sender's replayed data (dataset::FingerprintedSource); 0: none to compare (no IMU in
+  /// the data's first second, an in-process run)
   uint64_t data_fingerprint = 0;
   bool operator==(const Handshake& o) const {
     return params == o.params && coprocessor_session == o.coprocessor_session &&

@@ -371,7 +371,7 @@ TEST_F(CoprocessorRoom, AcknowledgementsShowingASecondNodeOrAnotherSetUpAreConfl
   EXPECT_NE(why.find("T_body_lidar differs from ours by 12 mm and 0.5 deg"), std::string::npos)
       << why;
 
-  // A host replaying other data; a host with no fingerprint (live sensors) is not compared.
+  // A host replaying other data; a host with no fingerprint is not compared.
   config_.data_fingerprint = 0xd02;
   protocol::Handshake elsewhere{params(), 0x1111, kHostSession, config_.T_body_lidar, 0xd10};
   std::tie(why, linked) = conflict_of({host_message(elsewhere, 0, params())});

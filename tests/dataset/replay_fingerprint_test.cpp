@@ -38,7 +38,7 @@ uint64_t fingerprint_of(std::unique_ptr<common::SensorSource> source) {
   return FingerprintedSource(std::move(source)).fingerprint();
 }
 
-/// A source of given events, to feed hand-made data.
+/// A source of given events, to feed hand-made data; counts the events read from it.
 class EventList final : public common::SensorSource {
  public:
   explicit EventList(std::vector<SensorEvent> events) : events_(std::move(events)) {}
@@ -47,6 +47,7 @@ class EventList final : public common::SensorSource {
     return events_[next_++];
   }
   std::string describe() const override { return "events"; }
+  std::size_t read() const { return next_; }
 
  private:
   std::vector<SensorEvent> events_;
@@ -94,7 +95,10 @@ TEST(ReplayFingerprint, TheReplayIsUnchangedByTheReadAhead) {
       EXPECT_EQ(std::get<LidarScan>(*got).points, scan->points) << "event " << events;
       ++scans;
     } else {
-      EXPECT_EQ(std::get<ImuSample>(*got).acc_mps2, std::get<ImuSample>(*want).acc_mps2);
+      const auto& g = std::get<ImuSample>(*got);
+      const auto& w = std::get<ImuSample>(*want);
+      EXPECT_EQ(g.acc_mps2, w.acc_mps2) << "event " << events;
+      EXPECT_EQ(g.gyro_radps, w.gyro_radps) << "event " << events;
     }
     ++events;
   }
@@ -153,8 +157,12 @@ TEST(ReplayFingerprint, NoImuWithinTheReadLimitIsZeroAndTheReadStopsThere) {
     events.push_back(scan);
   }
   for (auto& imu : imu_run(20, 4'200'000'000)) events.push_back(imu);
-  FingerprintedSource source(std::make_unique<EventList>(events));
+  auto list = std::make_unique<EventList>(events);
+  const EventList& inner = *list;
+  FingerprintedSource source(std::move(list));
   EXPECT_EQ(source.fingerprint(), 0u);
+  // Scans end at 1.1 .. 4.0 s: the 12th (2.2 s) is the first more than 1 s after the first.
+  EXPECT_EQ(inner.read(), 12u) << "the read-ahead stops at the limit";
   std::size_t n = 0;
   while (source.next()) ++n;
   EXPECT_EQ(n, events.size()) << "every event still replayed";

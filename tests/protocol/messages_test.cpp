@@ -57,7 +57,7 @@ TEST(Messages, TheAcknowledgementCarriesTheHostsSessionExtrinsicAndData) {
 TEST(Messages, DataDiffersOnlyWhenBothEndsHaveAFingerprint) {
   EXPECT_TRUE(different_data(0x1234, 0x1235));
   EXPECT_FALSE(different_data(0x1234, 0x1234));
-  EXPECT_FALSE(different_data(0, 0x1234)) << "0: live sensors, nothing to compare";
+  EXPECT_FALSE(different_data(0, 0x1234)) << "0: nothing to compare";
   EXPECT_FALSE(different_data(0x1234, 0));
   EXPECT_FALSE(different_data(0, 0));
 }
