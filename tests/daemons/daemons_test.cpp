@@ -571,6 +571,11 @@ nlohmann::json read_json(const std::filesystem::path& path) {
   return nlohmann::json::parse(in);
 }
 
+std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
 std::filesystem::path fresh_dir(const std::string& name) {
   const auto dir = std::filesystem::path(QLIO_BINARY_DIR) / "daemons_test" / name;
   std::filesystem::remove_all(dir);
@@ -713,8 +718,7 @@ TEST(DaemonExecutables, ACoprocessorWithNoHostFailsAndSaysSo) {
                           out / "stderr.txt");
   ASSERT_GT(cop, 0);
   EXPECT_EQ(wait_exit(cop, 60.0), 2);
-  std::ifstream err_in(out / "stderr.txt");
-  const std::string err((std::istreambuf_iterator<char>(err_in)), std::istreambuf_iterator<char>());
+  const std::string err = read_text(out / "stderr.txt");
   EXPECT_NE(err.find("qlio-coprocessor: error: no host answered on uart:"), std::string::npos)
       << err;
   EXPECT_NE(err.find("HANDSHAKEs sent, none acknowledged"), std::string::npos) << err;
@@ -722,11 +726,6 @@ TEST(DaemonExecutables, ACoprocessorWithNoHostFailsAndSaysSo) {
   EXPECT_EQ(c["scans_fused"], 0);
   EXPECT_TRUE(c["timed_out"].get<bool>());
   EXPECT_GT(c["handshakes_sent"].get<int>(), 1);
-}
-
-std::string read_text(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
 std::string hex16(uint64_t value) {
@@ -802,8 +801,7 @@ TEST(DaemonExecutables, BadSpecsAndMissingDevicesFailClearly) {
     std::vector<std::string> args{"--link", "uart:/dev/qlio-missing@921600", "--source", bag};
     args.insert(args.end(), other.flags.begin(), other.flags.end());
     EXPECT_EQ(wait_exit(spawn("host", args, dir / "err.txt"), 10.0), 1) << other.says;
-    std::ifstream in(dir / "err.txt");
-    const std::string err((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string err = read_text(dir / "err.txt");
     EXPECT_NE(err.find(other.says), std::string::npos) << err;
   }
   EXPECT_THROW(parse_uart_spec("uart:/dev/ttyUSB0"), common::InputError);
