@@ -1,4 +1,20 @@
-# Shared compile options for every qlio target: warnings as errors, and the optional sanitizers.
+# Shared compile options for every qlio target: warnings as errors, the optional sanitizers and
+# how much debug information the build types that carry it (RelWithDebInfo, Debug) emit.
+
+# QLIO_DEBUG_INFO: full is the compiler's -g (variables and types, for a debugger); lines is -g1
+# (file and line tables only: what backtraces and sanitizer reports print). The full DWARF of the
+# Eigen- and gtest-heavy sources costs a fifth of the ASan build's time and 60% of its disk, so
+# scripts/test.sh builds with lines.
+set(QLIO_DEBUG_INFO "full" CACHE STRING "Debug information in RelWithDebInfo and Debug: full or lines")
+set_property(CACHE QLIO_DEBUG_INFO PROPERTY STRINGS full lines)
+if(QLIO_DEBUG_INFO STREQUAL "lines")
+  foreach(_config RELWITHDEBINFO DEBUG)
+    string(REGEX REPLACE "(^| )-g( |$)" "\\1-g1\\2" CMAKE_CXX_FLAGS_${_config}
+      "${CMAKE_CXX_FLAGS_${_config}}")
+  endforeach()
+elseif(NOT QLIO_DEBUG_INFO STREQUAL "full")
+  message(FATAL_ERROR "QLIO_DEBUG_INFO: unknown value '${QLIO_DEBUG_INFO}' (use full or lines)")
+endif()
 
 if(QLIO_SANITIZE)
   string(REPLACE "," ";" _qlio_sanitizers "${QLIO_SANITIZE}")

@@ -12,7 +12,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=$root/build-fuzz
 
 CXX=clang++ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DQLIO_BUILD_TESTS=OFF -DQLIO_BUILD_BENCH=OFF \
+  -DQLIO_BUILD_TESTS=OFF -DQLIO_BUILD_BENCH=OFF -DQLIO_DEBUG_INFO=lines \
   -DCMAKE_CXX_FLAGS="-fsanitize=fuzzer-no-link,address -fno-omit-frame-pointer" >/dev/null
 cmake --build "$build" -j2 --target fuzz_decode fuzz_write_seeds
 

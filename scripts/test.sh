@@ -8,7 +8,9 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/setup-deps.sh"
 
-cmake_args=()
+# Line tables only (-g1, cmake/QlioTargetOptions.cmake): backtraces and sanitizer reports keep
+# file:line and the builds are faster; QLIO_DEBUG_INFO=full scripts/test.sh keeps the full -g.
+cmake_args=("-DQLIO_DEBUG_INFO=${QLIO_DEBUG_INFO:-lines}")
 build_dir="${QLIO_BUILD_DIR:-$root/build}"
 if [ -n "${QLIO_SANITIZE:-}" ]; then
   build_dir="${QLIO_BUILD_DIR:-$root/build-asan}"
