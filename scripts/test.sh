@@ -14,10 +14,7 @@ cmake_args=("-DQLIO_DEBUG_INFO=${QLIO_DEBUG_INFO:-lines}")
 build_dir="${QLIO_BUILD_DIR:-$root/build}"
 if [ -n "${QLIO_SANITIZE:-}" ]; then
   build_dir="${QLIO_BUILD_DIR:-$root/build-asan}"
-  # -O1, as the sanitizers' documentation advises: the ASan build takes 0.70x the time of -O2
-  # (1271 -> 895 s on 2 cores) and its tests run as fast (432 -> 444 s).
-  cmake_args+=("-DQLIO_SANITIZE=$QLIO_SANITIZE" "-DQLIO_BUILD_BENCH=OFF"
-    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g -DNDEBUG")
+  cmake_args+=("-DQLIO_SANITIZE=$QLIO_SANITIZE" "-DQLIO_BUILD_BENCH=OFF")
 fi
 QLIO_BUILD_DIR="$build_dir" "$root/scripts/build.sh" "${cmake_args[@]}"
 

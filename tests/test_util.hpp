@@ -6,6 +6,8 @@
 
 #include <atomic>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -33,6 +35,12 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+/// The whole file as it is on disk ("" when it cannot be opened).
+inline std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
 
 /// A fresh file path in a directory named after the running test (tests may run in parallel),
 /// inside this process's scratch directory, removed with everything in it when the process exits.

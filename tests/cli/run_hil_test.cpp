@@ -96,8 +96,7 @@ TEST_P(RunHil, MatchesTheVirtualTimeRunAndCapturesTheLink) {
   // The run report gathers the ATE table, the trajectory and the capture figures; its figures
   // are the report.json's and the analysis's.
   const std::filesystem::path report_dir = dir.path() / "report";
-  std::ifstream md_in(report_dir / "report.md");
-  const std::string md((std::istreambuf_iterator<char>(md_in)), std::istreambuf_iterator<char>());
+  const std::string md = read_text(report_dir / "report.md");
   EXPECT_NE(md.find("## Accuracy"), std::string::npos) << md;
   EXPECT_NE(md.find("HIL (real time)"), std::string::npos) << md;
   EXPECT_NE(md.find("## Capture"), std::string::npos) << md;

@@ -44,9 +44,12 @@
 #include "pipeline/linked_run.hpp"
 #include "pipeline/lio_profile.hpp"
 #include "protocol/codec.hpp"
+#include "tests/test_util.hpp"
 
 namespace qlio::daemons {
 namespace {
+
+using test::read_text;
 
 constexpr double kBagDurationS = 5.0;
 constexpr uint32_t kUartBaudBps = 921600;
@@ -569,11 +572,6 @@ int wait_exit(pid_t pid, double timeout_s) {
 nlohmann::json read_json(const std::filesystem::path& path) {
   std::ifstream in(path);
   return nlohmann::json::parse(in);
-}
-
-std::string read_text(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
 std::filesystem::path fresh_dir(const std::string& name) {

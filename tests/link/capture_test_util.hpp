@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "link/can_frame.hpp"
+#include "tests/test_util.hpp"
 
 namespace qlio::link::test {
 
@@ -59,10 +60,7 @@ struct CommandResult {
   std::string err;
 };
 
-inline std::string read_text(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
+using qlio::test::read_text;
 
 inline std::vector<uint8_t> read_bytes(const std::string& path) {
   const std::string text = read_text(path);
