@@ -12,6 +12,7 @@
 #include <string>
 
 #include "captures/capture_analysis.hpp"
+#include "common/stamp.hpp"
 
 namespace qlio::captures {
 namespace {
@@ -22,7 +23,7 @@ constexpr uint32_t kPcapngSectionHeader = 0x0A0D0D0A;
 constexpr std::size_t kMagicBytes = 4;
 constexpr uint8_t kCandumpFdBrs = 0x01;
 constexpr uint8_t kCandumpFdEsi = 0x02;
-constexpr int64_t kNsPerSecond = 1'000'000'000;
+using common::kNsPerSec;
 
 uint32_t read_u32_be(std::span<const uint8_t> b) {
   return (uint32_t{b[0]} << 24) | (uint32_t{b[1]} << 16) | (uint32_t{b[2]} << 8) | b[3];
@@ -71,7 +72,7 @@ std::optional<int64_t> parse_candump_time(std::string_view text) {
     }
     ns = ns * 10 + digit;
   }
-  return seconds * kNsPerSecond + ns;
+  return seconds * kNsPerSec + ns;
 }
 
 /// One candump frame "ID#DATA" / "ID##FDATA"; throws CaptureError (without the line prefix).

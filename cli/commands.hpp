@@ -1,6 +1,10 @@
 #pragma once
 
-#include <CLI/CLI.hpp>
+// Forward-declared: the tests and `qlio`'s main call run_main without parsing CLI11's header (4.7 s
+// of compile time per source); the commands' sources include <CLI/CLI.hpp> themselves.
+namespace CLI {
+class App;
+}  // namespace CLI
 
 namespace qlio::cli {
 

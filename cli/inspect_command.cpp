@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <filesystem>
 #include <iostream>
@@ -14,6 +15,7 @@
 
 #include "cli/commands.hpp"
 #include "common/sensor_data.hpp"
+#include "common/stamp.hpp"
 #include "dataset/bag_source.hpp"
 #include "dataset/profile.hpp"
 
@@ -73,8 +75,7 @@ struct BagStats {
 };
 
 std::string stamp_text(common::Stamp t) {
-  constexpr int64_t kNsPerSec = 1'000'000'000;
-  return fmt::format("{}.{:09d}", t.ns / kNsPerSec, t.ns % kNsPerSec);
+  return fmt::format("{}.{:09d}", t.ns / common::kNsPerSec, t.ns % common::kNsPerSec);
 }
 
 std::string topic_text(const dataset::BagSource& source, const std::string& topic) {

@@ -1,6 +1,7 @@
 // `qlio sim`: generate a simulated MCD-like sequence as a ROS1 bag plus ground truth.
 #include <fmt/format.h>
 
+#include <CLI/CLI.hpp>
 #include <chrono>
 #include <condition_variable>
 #include <deque>

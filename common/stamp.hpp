@@ -6,6 +6,9 @@
 
 namespace qlio::common {
 
+/// Nanoseconds in a second: Stamp's unit.
+inline constexpr int64_t kNsPerSec = 1'000'000'000;
+
 /// A point in time on the sensors' clock, in integer nanoseconds (ROS time since the epoch).
 struct Stamp {
   int64_t ns = 0;

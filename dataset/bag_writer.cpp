@@ -15,7 +15,7 @@
 namespace qlio::dataset {
 namespace {
 
-constexpr int64_t kNsPerSec = 1'000'000'000;
+using common::kNsPerSec;
 
 /// The Ouster point layout written (docs/bag-format.md): driver-like, padded to 48 bytes.
 namespace ouster_offset {

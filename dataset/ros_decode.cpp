@@ -17,7 +17,7 @@ namespace {
 
 using common::InputError;
 
-constexpr int64_t kNsPerSec = 1'000'000'000;
+using common::kNsPerSec;
 constexpr size_t kImuOrientationDoubles = 4 + 9;  // quaternion + covariance
 constexpr size_t kImuCovarianceDoubles = 9;
 constexpr double kMmPerM = 1000.0;

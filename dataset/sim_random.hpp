@@ -6,6 +6,10 @@
 
 namespace qlio::dataset {
 
+/// Half and full turns [rad], for the generator's angles, phases and directions.
+inline constexpr double kPi = std::numbers::pi;
+inline constexpr double kTwoPi = 2.0 * std::numbers::pi;
+
 /// xoshiro256** seeded by splitmix64, with our own uniform/normal transforms so that a seed gives
 /// the same data on every platform (std:: distributions are implementation-defined).
 class SimRandom {
@@ -40,9 +44,9 @@ class SimRandom {
     while (u1 <= 0.0) u1 = uniform();
     const double u2 = uniform();
     const double r = std::sqrt(-2.0 * std::log(u1));
-    spare_ = r * std::sin(2.0 * std::numbers::pi * u2);
+    spare_ = r * std::sin(kTwoPi * u2);
     has_spare_ = true;
-    return r * std::cos(2.0 * std::numbers::pi * u2);
+    return r * std::cos(kTwoPi * u2);
   }
 
  private:

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <numbers>
 
 #include "dataset/sim_random.hpp"
 #include "dataset/sim_trajectory.hpp"
@@ -12,7 +11,6 @@ namespace qlio::dataset {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
-constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kMinHit_m = 1e-6;
 
 bool intersect_box(const Primitive& b, const Eigen::Vector3d& o, const Eigen::Vector3d& d,

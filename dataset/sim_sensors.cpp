@@ -7,7 +7,6 @@
 namespace qlio::dataset {
 namespace {
 
-constexpr double kPi = std::numbers::pi;
 constexpr double kDeg = kPi / 180.0;
 constexpr int kOusterRings = 128;
 constexpr double kOusterTopDeg = 20.95, kOusterBottomDeg = -21.82;

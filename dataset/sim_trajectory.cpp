@@ -11,8 +11,6 @@
 namespace qlio::dataset {
 namespace {
 
-constexpr double kPi = std::numbers::pi;
-constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kKnotDt_s = 0.005;    // u(t) knots for Hermite interpolation
 constexpr int kRk4StepsPerKnot = 5;    // RK4 sub-steps between knots
 constexpr double kSpanMargin_s = 1.0;  // integrate past the end so sweeps can finish

@@ -21,7 +21,7 @@ namespace {
 
 constexpr double kUnitQuaternionTolerance = 1e-3;  // accepted | |q| - 1 |, then normalized
 constexpr double kMaxAbsStampSec = 9.0e9;          // keeps t [ns] inside int64
-constexpr int64_t kNsPerSec = 1'000'000'000;
+using common::kNsPerSec;
 constexpr std::size_t kTumColumns = 8;
 constexpr std::size_t kMcdColumns = 9;
 constexpr std::string_view kTumColumnNames = "t x y z qx qy qz qw";

@@ -10,12 +10,14 @@
 #include <limits>
 #include <optional>
 
+#include "common/stamp.hpp"
+
 namespace qlio::link {
 namespace {
 
-constexpr int64_t kNsPerSecond = 1'000'000'000;
+using common::kNsPerSec;
 /// pcap stores seconds as u32.
-constexpr int64_t kMaxPcapTimeNs = (int64_t{1} << 32) * kNsPerSecond - 1;
+constexpr int64_t kMaxPcapTimeNs = (int64_t{1} << 32) * kNsPerSec - 1;
 
 constexpr uint32_t kSocketcanExtendedFlag = 0x80000000;
 constexpr uint32_t kSocketcanRtrFlag = 0x40000000;
@@ -171,8 +173,8 @@ void CanPcapWriter::write_ns(int64_t t_ns, const CanFrame& frame) {
   check_frame(frame, impl_->path);
   const std::vector<uint8_t> packet = socketcan_packet(frame);
   pcap_pkthdr header{};
-  header.ts.tv_sec = static_cast<time_t>(t_ns / kNsPerSecond);
-  header.ts.tv_usec = static_cast<suseconds_t>(t_ns % kNsPerSecond);  // ns with nano precision
+  header.ts.tv_sec = static_cast<time_t>(t_ns / kNsPerSec);
+  header.ts.tv_usec = static_cast<suseconds_t>(t_ns % kNsPerSec);  // ns with nano precision
   header.caplen = static_cast<bpf_u_int32>(packet.size());
   header.len = header.caplen;
   pcap_dump(reinterpret_cast<u_char*>(impl_->dumper), &header, packet.data());
@@ -195,8 +197,8 @@ std::string CandumpWriter::format_line(int64_t t_ns, const CanFrame& frame,
                                        std::string_view interface_name) {
   check_time(t_ns, std::numeric_limits<int64_t>::max(), "candump");
   check_frame(frame, "candump");
-  std::string line = fmt::format("({:010d}.{:06d}) {} ", t_ns / kNsPerSecond,
-                                 (t_ns % kNsPerSecond) / 1000, interface_name);
+  std::string line = fmt::format("({:010d}.{:06d}) {} ", t_ns / kNsPerSec,
+                                 (t_ns % kNsPerSec) / 1000, interface_name);
   line += frame.extended ? fmt::format("{:08X}", frame.id) : fmt::format("{:03X}", frame.id);
   line += frame.fd ? fmt::format("##{:X}", frame.brs ? kSocketcanFdBrs : 0) : std::string("#");
   for (uint8_t byte : frame.payload()) line += fmt::format("{:02X}", byte);
@@ -406,7 +408,7 @@ std::vector<CanCaptureRecord> read_can_pcap_impl(const std::string& path,
   std::size_t index = 0;
   for (; (rc = pcap_next_ex(pcap.get(), &header, &data)) == 1; ++index) {
     try {
-      const int64_t t_ns = static_cast<int64_t>(header->ts.tv_sec) * kNsPerSecond +
+      const int64_t t_ns = static_cast<int64_t>(header->ts.tv_sec) * kNsPerSec +
                            static_cast<int64_t>(header->ts.tv_usec);
       records.push_back({t_ns, parse_socketcan_packet(*header, data)});
     } catch (const CaptureError& e) {
@@ -495,9 +497,9 @@ int64_t pcapng_time_ns(uint64_t ts, const PcapngInterface& iface) {
   }
   unsigned __int128 units_per_s = 1;
   for (int i = 0; i < exponent; ++i) units_per_s *= power_of_two ? 2 : 10;
-  const unsigned __int128 ns = static_cast<unsigned __int128>(ts) * kNsPerSecond / units_per_s;
+  const unsigned __int128 ns = static_cast<unsigned __int128>(ts) * kNsPerSec / units_per_s;
   const __int128 t =
-      static_cast<__int128>(ns) + static_cast<__int128>(iface.tsoffset_s) * kNsPerSecond;
+      static_cast<__int128>(ns) + static_cast<__int128>(iface.tsoffset_s) * kNsPerSec;
   if (t > std::numeric_limits<int64_t>::max() || t < std::numeric_limits<int64_t>::min()) {
     throw CaptureError("timestamp does not fit int64 nanoseconds");
   }

@@ -20,7 +20,7 @@ namespace {
 
 using Endpoint = boost::asio::local::stream_protocol::endpoint;
 
-Endpoint endpoint_of(const std::string& role, const std::string& path) {
+Endpoint checked_endpoint(const std::string& role, const std::string& path) {
   try {
     return Endpoint(path);
   } catch (const boost::system::system_error& error) {
@@ -64,8 +64,8 @@ SpiBridge::SpiBridge(boost::asio::io_context& io, const SpiBridgeConfig& config)
       config_(checked(config)),
       transfer_s_(spi_transfer_time_s(config_.link)),
       period_s_(spi_transfer_period_s(config_.link)),
-      master_endpoint_(endpoint_of("master", config_.master_socket_path)),
-      slave_endpoint_(endpoint_of("slave", config_.link.socket_path)),
+      master_endpoint_(checked_endpoint("master", config_.master_socket_path)),
+      slave_endpoint_(checked_endpoint("slave", config_.link.socket_path)),
       acceptor_(io),
       master_(io, config_.link.transfer_bytes, "master"),
       slave_(io, config_.link.transfer_bytes, "slave"),

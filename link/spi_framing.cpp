@@ -7,6 +7,7 @@
 
 #include "link/crc32c.hpp"
 #include "link/errors.hpp"
+#include "link/little_endian.hpp"
 
 namespace qlio::link {
 namespace {
@@ -16,20 +17,6 @@ constexpr std::size_t kSeqOffset = 1;
 constexpr std::size_t kLengthOffset = 2;
 constexpr std::size_t kCrcOffset = 4;
 constexpr std::size_t kCrcCoveredHeaderBytes = kCrcOffset;  ///< status, seq, length
-
-uint16_t read_le16(std::span<const uint8_t> bytes) {
-  return static_cast<uint16_t>(bytes[0] | (bytes[1] << 8));
-}
-
-uint32_t read_le32(std::span<const uint8_t> bytes) {
-  uint32_t value = 0;
-  for (std::size_t i = 0; i < 4; ++i) value |= static_cast<uint32_t>(bytes[i]) << (8 * i);
-  return value;
-}
-
-void write_le32(uint32_t value, std::span<uint8_t> out) {
-  for (std::size_t i = 0; i < 4; ++i) out[i] = static_cast<uint8_t>(value >> (8 * i));
-}
 
 /// CRC-32C over the header's first four bytes and the payload.
 uint32_t segment_crc(std::span<const uint8_t> header, std::span<const uint8_t> payload) {

@@ -67,7 +67,7 @@ Endpoint endpoint_of(const std::string& who, const std::string& path) {
 }
 
 /// What a socket error means for the link: the other end went away, or the socket failed.
-std::error_code link_error_of(const boost::system::error_code& ec) {
+std::error_code socket_link_error(const boost::system::error_code& ec) {
   if (ec == boost::asio::error::eof || ec.value() == ECONNRESET || ec.value() == EPIPE) {
     return LinkErrc::kClosed;
   }
@@ -118,7 +118,7 @@ void SpiTransportBase::start_read() {
 void SpiTransportBase::on_read(const boost::system::error_code& ec, std::size_t n) {
   if (closed_ || link_error_) return;
   if (ec) {
-    fail_link(link_error_of(ec));
+    fail_link(socket_link_error(ec));
     return;
   }
   decoder_.append(std::span<const uint8_t>(read_buffer_.data(), n));
@@ -149,7 +149,7 @@ void SpiTransportBase::start_write() {
                                const boost::system::error_code& ec, std::size_t) {
                              if (alive.expired() || closed_ || link_error_) return;
                              if (ec) {
-                               fail_link(link_error_of(ec));
+                               fail_link(socket_link_error(ec));
                                return;
                              }
                              write_queue_.pop_front();

@@ -7,25 +7,10 @@
 #include "link/cobs.hpp"
 #include "link/crc32c.hpp"
 #include "link/errors.hpp"
+#include "link/little_endian.hpp"
 
 namespace qlio::link {
-namespace {
-
-void append_le32(uint32_t value, std::vector<uint8_t>& out) {
-  for (std::size_t i = 0; i < kUartCrcBytes; ++i) {
-    out.push_back(static_cast<uint8_t>(value >> (8 * i)));
-  }
-}
-
-uint32_t read_le32(std::span<const uint8_t> bytes) {
-  uint32_t value = 0;
-  for (std::size_t i = 0; i < kUartCrcBytes; ++i) {
-    value |= static_cast<uint32_t>(bytes[i]) << (8 * i);
-  }
-  return value;
-}
-
-}  // namespace
+namespace {}  // namespace
 
 std::size_t uart_max_frame_bytes(std::size_t payload_bytes) {
   return cobs_max_encoded_bytes(payload_bytes + kUartCrcBytes) + 1;

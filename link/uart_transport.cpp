@@ -42,7 +42,7 @@ void check_config(const UartTransportConfig& config) {
 
 /// What a read or write error means for the link: the other end went away (EOF; EIO or EPIPE on
 /// a pty whose other side closed) or the device failed.
-std::error_code link_error_of(const boost::system::error_code& ec) {
+std::error_code device_link_error(const boost::system::error_code& ec) {
   if (ec == boost::asio::error::eof || ec.value() == EIO || ec.value() == EPIPE) {
     return LinkErrc::kClosed;
   }
@@ -133,7 +133,7 @@ void UartTransport::start_read() {
 void UartTransport::on_read(const boost::system::error_code& ec, std::size_t n) {
   if (closed_) return;
   if (ec) {
-    receive_error_ = link_error_of(ec);
+    receive_error_ = device_link_error(ec);
     fail_receive(receive_error_);
     return;
   }
@@ -201,7 +201,7 @@ void UartTransport::write_chunk() {
 void UartTransport::on_chunk_written(const boost::system::error_code& ec, std::size_t n) {
   if (closed_) return;
   if (ec) {
-    finish_frame(link_error_of(ec));
+    finish_frame(device_link_error(ec));
     return;
   }
   tx_offset_ += n;

@@ -42,6 +42,14 @@ inline std::string read_text(const std::filesystem::path& path) {
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
+/// The lines of a text file, without their line ends.
+inline std::vector<std::string> read_lines(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
+}
+
 /// A fresh file path in a directory named after the running test (tests may run in parallel),
 /// inside this process's scratch directory, removed with everything in it when the process exits.
 inline std::filesystem::path scratch_path(const std::string& prefix, const std::string& file_name) {

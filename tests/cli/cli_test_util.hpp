@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -12,6 +14,12 @@
 #include "tests/test_util.hpp"
 
 namespace qlio::test {
+
+/// A JSON file the run wrote (summary.json, report.json, ...), parsed.
+inline nlohmann::json read_json(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
 
 /// Runs `qlio <args...>` in-process, capturing its exit code, stdout and stderr.
 inline CliRun run_qlio(std::vector<std::string> args) {

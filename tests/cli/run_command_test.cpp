@@ -11,18 +11,6 @@
 namespace qlio::test {
 namespace {
 
-nlohmann::json read_json(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
-}
-
-std::vector<std::string> read_lines(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);) lines.push_back(line);
-  return lines;
-}
-
 // `qlio run` on a short simulation writes the three outputs, consistent with each other, and
 // reports ATE against the simulator's ground truth.
 TEST(RunCommand, CentralOnSimWritesTrajectoryScansAndSummary) {

@@ -19,11 +19,6 @@
 namespace qlio::test {
 namespace {
 
-nlohmann::json read_json(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
-}
-
 /// The end of each process's log in a HIL run directory (for a failing run's message).
 std::string hil_logs(const std::filesystem::path& out) {
   std::string text;

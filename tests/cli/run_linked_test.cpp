@@ -16,11 +16,6 @@
 namespace qlio::test {
 namespace {
 
-nlohmann::json read_json(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
-}
-
 /// scans.csv as a header name -> column index map and rows of numbers.
 struct Csv {
   std::map<std::string, std::size_t> column;

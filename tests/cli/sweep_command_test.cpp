@@ -23,13 +23,6 @@ std::vector<std::string> lines_of(const std::string& text) {
   return lines;
 }
 
-std::vector<std::string> read_lines(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);) lines.push_back(line);
-  return lines;
-}
-
 /// The value following `flag` in a space-separated command line ("" if absent).
 std::string arg_after(const std::string& line, const std::string& flag) {
   std::istringstream in(line);

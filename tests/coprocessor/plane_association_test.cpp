@@ -206,8 +206,8 @@ constexpr double kRoomX0 = -4.0, kRoomX1 = 8.0, kRoomY0 = -3.0, kRoomY1 = 5.0, k
                  kRoomZ1 = 2.5;
 
 /// Points on a jittered grid of `spacing_m` on the six walls, `margin_m` away from their edges.
-std::vector<Eigen::Vector3f> room_points(double spacing_m, double jitter_m, double margin_m,
-                                         uint32_t seed) {
+std::vector<Eigen::Vector3f> aligned_room_points(double spacing_m, double jitter_m, double margin_m,
+                                                 uint32_t seed) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> j(-jitter_m, jitter_m);
   std::vector<Eigen::Vector3f> points;
@@ -242,12 +242,12 @@ std::vector<Eigen::Vector3f> room_points(double spacing_m, double jitter_m, doub
 class PlaneAssociatorRoom : public ::testing::Test {
  protected:
   PlaneAssociatorRoom() {
-    map_.add_points(room_points(0.1, 0.0, 0.0, 1));
+    map_.add_points(aligned_room_points(0.1, 0.0, 0.0, 1));
     T_world_lidar_ = common::make_pose(common::so3_exp(Eigen::Vector3d(0.1, -0.05, 0.7)),
                                        Eigen::Vector3d(1.0, 0.5, 0.3));
     // The scan: other points of the same walls (a jittered grid) away from the room's edges, so
     // that all neighbours of a point lie on its own wall; seen from T_world_lidar_.
-    for (const Eigen::Vector3f& p_world : room_points(0.3, 0.1, 0.4, 2)) {
+    for (const Eigen::Vector3f& p_world : aligned_room_points(0.3, 0.1, 0.4, 2)) {
       p_lidar_.push_back((T_world_lidar_.inverse() * p_world.cast<double>()).cast<float>());
     }
   }
@@ -329,14 +329,14 @@ TEST(AssociationRefine, TheHostsPriorCarriesTheObservedCorrectionIntoCorrelatedD
   // floor measures z almost exactly, so the posterior x moves by P_xz / P_zz dz = 2 x (-3 cm).
   // With the config's diagonal prior x, y and yaw stay where the prior put them.
   std::vector<Eigen::Vector3f> floor_map, floor_scan;
-  for (const auto& p : room_points(0.1, 0.0, 0.0, 1)) {
+  for (const auto& p : aligned_room_points(0.1, 0.0, 0.0, 1)) {
     if (p.z() == static_cast<float>(kRoomZ0)) floor_map.push_back(p);
   }
   LocalMap map;
   map.add_points(floor_map);
   const Eigen::Isometry3d T_world_lidar = common::make_pose(
       common::so3_exp(Eigen::Vector3d(0.0, 0.0, 0.3)), Eigen::Vector3d(1.0, 0.5, kRoomZ0 + 1.5));
-  for (const auto& p : room_points(0.3, 0.1, 0.4, 2)) {
+  for (const auto& p : aligned_room_points(0.3, 0.1, 0.4, 2)) {
     if (p.z() == static_cast<float>(kRoomZ0)) {
       floor_scan.push_back((T_world_lidar.inverse() * p.cast<double>()).cast<float>());
     }

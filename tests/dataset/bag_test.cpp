@@ -316,7 +316,7 @@ TEST(BagPointCloud2, MissingRequiredFieldIsNamed) {
 TEST(BagPointCloud2, DataLengthMustMatchTheShape) {
   const auto profile = small_ouster_profile();
   auto short_data = shuffled_cloud(make_ouster_scan(0), 8);
-  short_data.data.resize(short_data.data.size() - 1);
+  short_data.data.pop_back();
   EXPECT_THAT(cloud_error(short_data, profile), HasSubstr("data has"));
   auto wide = shuffled_cloud(make_ouster_scan(0), 8);
   wide.width = 9;  // row_step now too small for width * point_step

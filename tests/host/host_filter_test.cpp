@@ -6,27 +6,14 @@
 #include <random>
 
 #include "host/quantized_update.hpp"
+#include "tests/host/imu_test_util.hpp"
 
 namespace qlio::host {
 namespace {
 
-constexpr int64_t kT0_ns = 100'000'000'000;   // 100 s
-constexpr int64_t kImuPeriod_ns = 2'500'000;  // 400 Hz
-constexpr int kStaticSamples = 80;            // 0.2 s at rest for the initializer
-
-/// Sample i: at rest, then a constant rotation with a varying acceleration (so the interpolation
-/// at t_k matters).
-common::ImuSample imu_sample(int i) {
-  common::ImuSample s;
-  s.stamp = common::Stamp::from_ns(kT0_ns + i * kImuPeriod_ns);
-  s.acc_mps2 = {0.0, 0.0, 9.81};
-  if (i >= kStaticSamples) {
-    const double t = (i - kStaticSamples) * kImuPeriod_ns * 1e-9;
-    s.gyro_radps = {0.1, -0.2, 0.3};
-    s.acc_mps2 += Eigen::Vector3d(0.8 + 0.5 * std::sin(3 * t), -0.4, 0.3 * std::cos(2 * t));
-  }
-  return s;
-}
+using test::imu_sample;
+using test::kStaticSamples;
+using test::kT0_ns;
 
 /// A fixed position measurement of scan k (target depends only on k).
 HostFilter::Update position_update(int k) {

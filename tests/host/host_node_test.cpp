@@ -12,6 +12,7 @@
 #include "host/estimator.hpp"
 #include "protocol/codec.hpp"
 #include "protocol/quantizer.hpp"
+#include "tests/host/imu_test_util.hpp"
 #include "tests/protocol_test_util.hpp"
 
 namespace qlio::host {
@@ -20,24 +21,10 @@ namespace {
 using common::Stamp;
 using protocol::MessageType;
 
-constexpr int64_t kT0_ns = 100'000'000'000;   // 100 s
-constexpr int64_t kImuPeriod_ns = 2'500'000;  // 400 Hz
-constexpr int kStaticSamples = 80;            // 0.2 s at rest for the initializer
-
-Stamp imu_stamp(int i) { return Stamp::from_ns(kT0_ns + i * kImuPeriod_ns); }
-
-/// Sample i: at rest, then a constant rotation with a varying acceleration.
-common::ImuSample imu_sample(int i) {
-  common::ImuSample s;
-  s.stamp = imu_stamp(i);
-  s.acc_mps2 = {0.0, 0.0, 9.81};
-  if (i >= kStaticSamples) {
-    const double t = (i - kStaticSamples) * kImuPeriod_ns * 1e-9;
-    s.gyro_radps = {0.1, -0.2, 0.3};
-    s.acc_mps2 += Eigen::Vector3d(0.8 + 0.5 * std::sin(3 * t), -0.4, 0.3 * std::cos(2 * t));
-  }
-  return s;
-}
+using test::imu_sample;
+using test::imu_stamp;
+using test::kStaticSamples;
+using test::kT0_ns;
 
 Bytes coprocessor_message(protocol::Body body, uint32_t scan_id,
                           const protocol::QuantizerParams& params, uint16_t seq = 0) {

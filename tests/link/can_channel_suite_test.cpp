@@ -34,13 +34,9 @@ using test::FrameCollector;
 using test::run_until;
 using test::test_fd_frame;
 using test::test_frame;
+using test::vcan_name;
 using test::write_all;
 using test::WriteTally;
-
-std::string vcan_name() {
-  const char* name = std::getenv("QLIO_VCAN");
-  return name != nullptr && *name != '\0' ? name : "vcan0";
-}
 
 /// errno of socket(PF_CAN, SOCK_RAW, CAN_RAW), 0 if the kernel has CAN raw sockets.
 int can_socket_errno() {

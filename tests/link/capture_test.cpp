@@ -27,12 +27,6 @@ using test::ScratchDir;
 
 constexpr int64_t kT0Ns = 1'700'000'000'123'456'789;
 
-#define SKIP_WITHOUT_TSHARK()                                            \
-  if (!test::tool_present(test::kTshark))                                \
-  GTEST_SKIP() << test::kTshark                                          \
-               << " is missing (apt-get install tshark); the oracle of " \
-                  "this test"
-
 /// Classic, extended, empty, and FD frames with and without BRS, at times with every ns digit.
 struct TimedFrame {
   int64_t t_ns;
@@ -64,7 +58,7 @@ std::vector<uint8_t> encoded(protocol::Body body, uint16_t seq, uint32_t scan_id
 }
 
 TEST(CapturePcap, TsharkReadsIdsLengthsFlagsDataAndNanosecondTimes) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   const std::string path = scratch.file("can.pcap");
   const std::vector<TimedFrame> frames = mixed_frames();
@@ -91,7 +85,7 @@ TEST(CapturePcap, TsharkReadsIdsLengthsFlagsDataAndNanosecondTimes) {
 }
 
 TEST(CapturePcap, FileHeaderIsNanosecondPcapOfLinkType227) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   const std::string path = scratch.file("can.pcap");
   write_pcap(path, mixed_frames());
@@ -109,7 +103,7 @@ TEST(CapturePcap, FileHeaderIsNanosecondPcapOfLinkType227) {
 }
 
 TEST(CapturePcap, SecondsAreRoundedToTheNearestNanosecond) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   const std::string path = scratch.file("sec.pcap");
   {
@@ -126,7 +120,7 @@ TEST(CapturePcap, SecondsAreRoundedToTheNearestNanosecond) {
 /// A POSE_RESPONSE (136 bytes) over classic ISO-TP and a larger message over CAN FD, each with
 /// the receiver's flow control on the reply id.
 TEST(CapturePcap, TsharkReassemblesHandBuiltIsoTpMessages) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   protocol::PoseResponse response;
   response.t_k = common::Stamp::from_ns(5'000'000'000);
@@ -256,7 +250,7 @@ PcapngFixture write_mixed_pcapng(const std::string& path) {
 }
 
 TEST(CapturePcapng, TsharkReadsInterfacesLinkTypesTimesBytesAndComments) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   const std::string path = scratch.file("links.pcapng");
   const PcapngFixture fixture = write_mixed_pcapng(path);
@@ -339,7 +333,7 @@ TEST(CaptureReaders, PcapngRoundTripsTheWriterAndPseudoHeaders) {
 /// Readers against files another writer produced: editcap's pcapng (from our pcap) and its
 /// microsecond pcap.
 TEST(CaptureReaders, ReadFilesEditcapWrote) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("the oracle of this test");
   ScratchDir scratch;
   const std::string path = scratch.file("can.pcap");
   const std::vector<TimedFrame> frames = mixed_frames();

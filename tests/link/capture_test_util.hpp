@@ -91,6 +91,11 @@ inline CommandResult run_command(const std::string& command, const ScratchDir& s
 
 inline bool tool_present(const char* path) { return access(path, X_OK) == 0; }
 
+/// Skips the test when tshark is missing; `role` (a string literal) says what tshark is to it.
+#define QLIO_SKIP_WITHOUT_TSHARK(role)                                \
+  if (!::qlio::link::test::tool_present(::qlio::link::test::kTshark)) \
+  GTEST_SKIP() << ::qlio::link::test::kTshark << " is missing (apt-get install tshark); " role
+
 inline bool python_can_present(const ScratchDir& scratch) {
   return tool_present(kPython) &&
          run_command(std::string(kPython) + " -c 'import can'", scratch).exit_code == 0;

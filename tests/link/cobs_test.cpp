@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "sim_link/frame_timing.hpp"
+#include "tests/link/bytes_test_util.hpp"
 
 namespace qlio::link {
 namespace {
@@ -20,11 +21,7 @@ Bytes range_bytes(int first, int last) {  // first..last inclusive, wrapping mod
   return out;
 }
 
-Bytes concat(std::initializer_list<Bytes> parts) {
-  Bytes out;
-  for (const Bytes& part : parts) out.insert(out.end(), part.begin(), part.end());
-  return out;
-}
+using test::concat;
 
 struct CobsExample {
   Bytes data;

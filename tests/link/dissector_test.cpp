@@ -24,18 +24,12 @@ namespace {
 using test::hex;
 using test::ScratchDir;
 
-constexpr int64_t kT0Ns = 1'700'000'000'000'000'000;
-constexpr int64_t kTkNs = 1'700'000'000'100'000'000;
+constexpr int64_t kDissectT0Ns = 1'700'000'000'000'000'000;
+constexpr int64_t kDissectTkNs = 1'700'000'000'100'000'000;
 
 using Record = std::map<std::string, std::string>;
 
 std::string lua_script() { return std::string(QLIO_SOURCE_DIR) + "/captures/qlio.lua"; }
-
-#define SKIP_WITHOUT_TSHARK()                                                    \
-  if (!test::tool_present(test::kTshark))                                        \
-  GTEST_SKIP() << test::kTshark                                                  \
-               << " is missing (apt-get install tshark); it runs the dissector " \
-                  "under test"
 
 /// tshark with the dissector loaded: one map field -> value per displayed packet.
 std::vector<Record> dissect(const ScratchDir& scratch, const std::string& file,
@@ -102,8 +96,8 @@ std::vector<Sent> conversation() {
     return protocol::encode(protocol::make_message(std::move(body), seq, scan_id), params);
   };
   protocol::PoseResponse response;
-  response.t_k = common::Stamp::from_ns(kTkNs);
-  response.t_prev = common::Stamp::from_ns(kTkNs - 100'000'000);
+  response.t_k = common::Stamp::from_ns(kDissectTkNs);
+  response.t_prev = common::Stamp::from_ns(kDissectTkNs - 100'000'000);
   response.T_prev_k = yaw_pose(kYawRad, {0.5, -0.25, 0.125});
   response.T_world_body_prev = yaw_pose(0.0, {10.0, 20.0, -5.0});
   response.motion = {{60'000, {0.f, 0.f, 0.25f}, {-0.5f, 0.f, 0.f}},
@@ -116,11 +110,11 @@ std::vector<Sent> conversation() {
   }
   response.prior_pose_sqrt_cov = L;
   protocol::StateUpdate state;
-  state.t_k = common::Stamp::from_ns(kTkNs);
+  state.t_k = common::Stamp::from_ns(kDissectTkNs);
   state.T_world_body = yaw_pose(-kYawRad, {1.5, 2.5, 3.5});
   protocol::ScanData scan;
-  scan.start = common::Stamp::from_ns(kTkNs - 100'000'000);
-  scan.end = common::Stamp::from_ns(kTkNs);
+  scan.start = common::Stamp::from_ns(kDissectTkNs - 100'000'000);
+  scan.end = common::Stamp::from_ns(kDissectTkNs);
   scan.codec = protocol::ScanCodec::kInt8MinMax;
   scan.payload = {0xCA, 0xFE, 0x00, 0x01};
   return {
@@ -128,11 +122,11 @@ std::vector<Sent> conversation() {
                                   0xFEEDFACE01234567},
               1, 0),
        true},
-      {encode(protocol::PoseRequest{common::Stamp::from_ns(kTkNs)}, 2, 7), true},
+      {encode(protocol::PoseRequest{common::Stamp::from_ns(kDissectTkNs)}, 2, 7), true},
       {encode(response, 11, 7), false},
       {encode(example_measurements(), 0x0102, 7), true},
       {encode(state, 12, 7), false},
-      {encode(protocol::Heartbeat{common::Stamp::from_ns(kTkNs + 5)}, 3, 0), true},
+      {encode(protocol::Heartbeat{common::Stamp::from_ns(kDissectTkNs + 5)}, 3, 0), true},
       {encode(scan, 4, 8), true},
       {encode(protocol::End{200, 198}, 5, 0), true},
   };
@@ -237,10 +231,10 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   ASSERT_EQ(entries.size(), expected.size()) << extrinsic;
   for (std::size_t i = 0; i < expected.size(); ++i) EXPECT_NEAR(entries[i], expected[i], 1e-12);
   // POSE_REQUEST
-  EXPECT_EQ(r[1].at("qlio.t_k"), std::to_string(kTkNs));
+  EXPECT_EQ(r[1].at("qlio.t_k"), std::to_string(kDissectTkNs));
   // POSE_RESPONSE: a yaw of 0.3 rad is q = (cos 0.15, 0, 0, sin 0.15); the second pose identity.
-  EXPECT_EQ(r[2].at("qlio.t_k"), std::to_string(kTkNs));
-  EXPECT_EQ(r[2].at("qlio.t_prev"), std::to_string(kTkNs - 100'000'000));
+  EXPECT_EQ(r[2].at("qlio.t_k"), std::to_string(kDissectTkNs));
+  EXPECT_EQ(r[2].at("qlio.t_prev"), std::to_string(kDissectTkNs - 100'000'000));
   const std::string qw = r[2].at("qlio.pose.q_w");
   ASSERT_NE(qw.find(','), std::string::npos) << qw;
   EXPECT_NEAR(std::stod(qw.substr(0, qw.find(','))), std::cos(kYawRad / 2), 1e-12);
@@ -271,16 +265,16 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
   EXPECT_EQ(r[3].at("qlio.meas.member.p_y_code"), members_shown ? "15,1,5" : "");
   EXPECT_EQ(r[3].at("qlio.meas.member.p_z_code"), members_shown ? "8,2,12" : "");
   // STATE_UPDATE: yaw -0.3 rad.
-  EXPECT_EQ(r[4].at("qlio.t_k"), std::to_string(kTkNs));
+  EXPECT_EQ(r[4].at("qlio.t_k"), std::to_string(kDissectTkNs));
   EXPECT_NEAR(number(r[4], "qlio.pose.q_w"), std::cos(kYawRad / 2), 1e-12);
   EXPECT_NEAR(number(r[4], "qlio.pose.q_z"), -std::sin(kYawRad / 2), 1e-12);
   EXPECT_EQ(number(r[4], "qlio.pose.q_x"), 0.0);
   EXPECT_EQ(r[4].at("qlio.pose.t_x"), "1.5");
   EXPECT_EQ(r[4].at("qlio.pose.t_z"), "3.5");
   // HEARTBEAT, SCAN_DATA
-  EXPECT_EQ(r[5].at("qlio.t"), std::to_string(kTkNs + 5));
-  EXPECT_EQ(r[6].at("qlio.scan.start"), std::to_string(kTkNs - 100'000'000));
-  EXPECT_EQ(r[6].at("qlio.scan.end"), std::to_string(kTkNs));
+  EXPECT_EQ(r[5].at("qlio.t"), std::to_string(kDissectTkNs + 5));
+  EXPECT_EQ(r[6].at("qlio.scan.start"), std::to_string(kDissectTkNs - 100'000'000));
+  EXPECT_EQ(r[6].at("qlio.scan.end"), std::to_string(kDissectTkNs));
   EXPECT_EQ(r[6].at("qlio.scan.codec"), "1");
   EXPECT_EQ(r[6].at("qlio.scan.payload_length"), "4");
   EXPECT_EQ(r[6].at("qlio.scan.payload"), "cafe0001");
@@ -293,7 +287,7 @@ void expect_conversation(const std::vector<Record>& r, bool members_shown) {
 std::string write_isotp_capture(const ScratchDir& scratch) {
   const std::string path = scratch.file("qlio-can.pcap");
   CanPcapWriter writer(path);
-  int64_t t_ns = kT0Ns;
+  int64_t t_ns = kDissectT0Ns;
   for (const Sent& sent : conversation()) {
     const uint32_t tx = sent.from_coprocessor ? 0x7E0 : 0x7E8;
     const uint32_t rx = sent.from_coprocessor ? 0x7E8 : 0x7E0;
@@ -312,7 +306,7 @@ constexpr const char* kIsoTpArgs =
     "-o iso15765.can.ids:0x7E0,0x7E8 -d iso15765.subdissector,qlio -Y qlio";
 
 TEST(DissectorIsoTp, ReassembledMessagesShowTheirFields) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const std::string path = write_isotp_capture(scratch);
   const std::vector<Record> records =
@@ -321,7 +315,7 @@ TEST(DissectorIsoTp, ReassembledMessagesShowTheirFields) {
 }
 
 TEST(DissectorIsoTp, VerboseTreeShowsTypeScanKeysAndMemberCounts) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const std::string path = write_isotp_capture(scratch);
   const std::string config = scratch.file("wireshark-config");
@@ -343,7 +337,7 @@ TEST(DissectorIsoTp, VerboseTreeShowsTypeScanKeysAndMemberCounts) {
 }
 
 TEST(DissectorIsoTp, ShowsMeasurementMembersWhenAsked) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const std::string path = write_isotp_capture(scratch);
   const std::vector<Record> records =
@@ -356,10 +350,10 @@ TEST(DissectorIsoTp, ShowsMeasurementMembersWhenAsked) {
 /// message over CAN FD with 29-bit ids; stream bits per README: sum of 3 l_n + gamma + n (l_z +
 /// 3 l_p).
 TEST(DissectorIsoTp, MeasurementsOverCanFdUseThePreferenceWidths) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   protocol::Measurements m;
-  m.t_k = common::Stamp::from_ns(kTkNs);
+  m.t_k = common::Stamp::from_ns(kDissectTkNs);
   std::size_t expected_bits = 0, expected_members = 0;
   std::string keys, members;
   for (uint32_t g = 0; g < 20; ++g) {
@@ -382,7 +376,8 @@ TEST(DissectorIsoTp, MeasurementsOverCanFdUseThePreferenceWidths) {
     CanPcapWriter writer(path);
     std::vector<CanFrame> frames = test::isotp_frames(bytes, 0x18DA00F1, true, true);
     frames.insert(frames.begin() + 1, test::flow_control_frame(0x18DAF100, true, true));
-    for (std::size_t i = 0; i < frames.size(); ++i) writer.write_ns(kT0Ns + 1000 * i, frames[i]);
+    for (std::size_t i = 0; i < frames.size(); ++i)
+      writer.write_ns(kDissectT0Ns + 1000 * i, frames[i]);
   }
   const std::vector<Record> r = dissect(scratch, path, kFields,
                                         std::string(test::kTsharkPlainCan) +
@@ -392,7 +387,7 @@ TEST(DissectorIsoTp, MeasurementsOverCanFdUseThePreferenceWidths) {
   EXPECT_EQ(r[0].at("qlio.type"), "4");
   EXPECT_EQ(r[0].at("qlio.seq"), "9");
   EXPECT_EQ(r[0].at("qlio.scan_id"), "70");
-  EXPECT_EQ(r[0].at("qlio.t_k"), std::to_string(kTkNs));
+  EXPECT_EQ(r[0].at("qlio.t_k"), std::to_string(kDissectTkNs));
   EXPECT_EQ(r[0].at("qlio.meas.group_count"), "20");
   EXPECT_EQ(r[0].at("qlio.meas.group.key"), keys);
   EXPECT_EQ(r[0].at("qlio.meas.group.members"), members);
@@ -439,7 +434,7 @@ UartCapture write_uart_capture(const ScratchDir& scratch) {
   UartCapture capture{scratch.file("qlio-uart.pcapng"), {}};
   PcapngWriter writer(capture.path);
   const uint32_t iface = writer.add_interface(kLinkTypeUart, "uart0");
-  int64_t t_ns = kT0Ns;
+  int64_t t_ns = kDissectT0Ns;
   std::vector<Sent> sent = conversation();
   sent.push_back({sent[3].bytes, true});
   for (std::size_t i = 0; i < sent.size(); ++i) {
@@ -458,7 +453,7 @@ UartCapture write_uart_capture(const ScratchDir& scratch) {
 }
 
 TEST(DissectorUart, DecodesCobsChecksCrcAndShowsTheMessages) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const UartCapture capture = write_uart_capture(scratch);
   std::vector<std::string> fields = kFields;
@@ -495,12 +490,12 @@ TEST(DissectorUart, DecodesCobsChecksCrcAndShowsTheMessages) {
 /// A MEASUREMENTS body above 254 bytes needs several COBS blocks; the float32 encoding is chosen
 /// by the HANDSHAKE before it.
 TEST(DissectorUart, Float32MeasurementsAfterAFloatHandshake) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   protocol::QuantizerParams params;
   params.encoding = protocol::MeasurementEncoding::kFloat32;
   protocol::Measurements m;
-  m.t_k = common::Stamp::from_ns(kTkNs);
+  m.t_k = common::Stamp::from_ns(kDissectTkNs);
   for (int i = 0; i < 12; ++i) {
     protocol::FloatMeasurement f;
     f.p_lidar = Eigen::Vector3f(1.5f * i, -0.25f * i, 8.0f);
@@ -523,7 +518,7 @@ TEST(DissectorUart, Float32MeasurementsAfterAFloatHandshake) {
                                kCaptureFlagCrcOk,
                                test::reference_uart_frame(*bytes),
                                {}};
-      writer.write_packet(iface, kT0Ns, encode_link_packet(packet));
+      writer.write_packet(iface, kDissectT0Ns, encode_link_packet(packet));
     }
   }
   const std::vector<Record> r =
@@ -551,7 +546,7 @@ TEST(DissectorUart, Float32MeasurementsAfterAFloatHandshake) {
 }
 
 TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const std::vector<Sent> sent = conversation();
   std::vector<uint8_t> truncated = sent[3].bytes;  // worked example: 26 bytes
@@ -574,13 +569,14 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
     auto put = [&](std::vector<uint8_t> wire) {
       LinkCapturePacket packet{
           CaptureLinkKind::kUart, CaptureDirection::kCoprocessorToHost, 0, std::move(wire), {}};
-      writer.write_packet(iface, kT0Ns, encode_link_packet(packet));
+      writer.write_packet(iface, kDissectT0Ns, encode_link_packet(packet));
     };
     put(test::reference_uart_frame(sent[0].bytes));  // HANDSHAKE: l_p 4, l_n 2, l_z 2
     put(test::reference_uart_frame(truncated));
     put(test::reference_uart_frame(trailing));
     put({0x05, 0x11, 0x22, 0x00});  // code 5 needs 4 more bytes
-    writer.write_packet(iface, kT0Ns, std::vector<uint8_t>{1, 1, 0, 0, 0, 0, 0, 9});  // length
+    writer.write_packet(iface, kDissectT0Ns,
+                        std::vector<uint8_t>{1, 1, 0, 0, 0, 0, 0, 9});  // length
     put(test::reference_uart_frame(bad_prior));
     put(test::reference_uart_frame(bad_extrinsic));
     put(test::reference_uart_frame(bad_end));
@@ -605,7 +601,7 @@ TEST(DissectorUart, ReportsTruncatedAndTrailingMessagesAndBadCobs) {
 }
 
 TEST(DissectorSpi, ParsesSegmentsAndReassemblesMessagesPerDirection) {
-  SKIP_WITHOUT_TSHARK();
+  QLIO_SKIP_WITHOUT_TSHARK("it runs the dissector under test");
   ScratchDir scratch;
   const std::string path = scratch.file("spi.pcapng");
   // 64-byte transfers carry 56 payload bytes. MISO (co-processor -> host: the host masters)
@@ -655,9 +651,10 @@ TEST(DissectorSpi, ParsesSegmentsAndReassemblesMessagesPerDirection) {
           i < mosi.transfers.size() ? mosi.transfers[i] : spi_idle_transfer(kTransferBytes);
       packet.miso =
           i < miso.transfers.size() ? miso.transfers[i] : spi_idle_transfer(kTransferBytes);
-      writer.write_packet(spi, kT0Ns + 1000 * static_cast<int64_t>(i), encode_link_packet(packet));
+      writer.write_packet(spi, kDissectT0Ns + 1000 * static_cast<int64_t>(i),
+                          encode_link_packet(packet));
     }
-    writer.write_packet(uart, kT0Ns + 1'000'000,
+    writer.write_packet(uart, kDissectT0Ns + 1'000'000,
                         encode_link_packet({CaptureLinkKind::kUart,
                                             CaptureDirection::kCoprocessorToHost,
                                             kCaptureFlagCrcOk,
@@ -671,7 +668,7 @@ TEST(DissectorSpi, ParsesSegmentsAndReassemblesMessagesPerDirection) {
     bad.miso = encode_spi_segment(kSpiStatusStart | kSpiStatusEnd, miso.seq, sent[5].bytes,
                                   kTransferBytes);
     bad.miso[kSpiHeaderBytes + 3] ^= 0x10;
-    writer.write_packet(spi, kT0Ns + 2'000'000, encode_link_packet(bad));
+    writer.write_packet(spi, kDissectT0Ns + 2'000'000, encode_link_packet(bad));
   }
   const std::vector<Record> r =
       dissect(scratch, path,

@@ -21,7 +21,7 @@ constexpr uint32_t kIdA = 0x7E0;  // A sends on 0x7E0, B on 0x7E8
 constexpr uint32_t kIdB = 0x7E8;
 
 // Message bytes that differ from their neighbours and from their offset's low byte.
-Bytes pattern(std::size_t n, uint8_t seed = 0) {
+Bytes distinct_bytes(std::size_t n, uint8_t seed = 0) {
   Bytes out(n);
   for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<uint8_t>(i * 7 + i / 251 + seed);
   return out;
@@ -55,7 +55,7 @@ IsoTpConfig peer_of(IsoTpConfig config) {
   return config;
 }
 
-CanFrame make_frame(uint32_t id, const ByteList& bytes, bool is_fd = false) {
+CanFrame can_frame_of(uint32_t id, const ByteList& bytes, bool is_fd = false) {
   CanFrame frame;
   frame.id = id;
   frame.fd = is_fd;
@@ -87,7 +87,7 @@ CanFrame pop(IsoTpEngine& engine, double now_s = 0.0) {
 
 // The FC a peer would send: continue with BS / STmin.
 CanFrame fc_continue(uint32_t id, uint8_t block_size = 0, uint8_t st_min = 0) {
-  return make_frame(id, {0x30, block_size, st_min});
+  return can_frame_of(id, {0x30, block_size, st_min});
 }
 
 template <typename T>
@@ -259,13 +259,13 @@ TEST(IsoTpLayout, ClassicFirstConsecutiveAndFlowControl) {
   receiver_config.block_size = 4;
   receiver_config.st_min_us = 300;
   IsoTpEngine b(receiver_config);
-  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x10, 0x11, 0, 1, 2, 3, 4, 5}), 0.0).status,
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x10, 0x11, 0, 1, 2, 3, 4, 5}), 0.0).status,
             IsoTpFrameStatus::kAccepted);
   const CanFrame fc = pop(b);
   EXPECT_EQ(fc.id, kIdB);
   EXPECT_EQ(bytes_of(fc), (ByteList{0x30, 0x04, 0xF3}));
-  b.on_frame(make_frame(kIdA, {0x21, 6, 7, 8, 9, 10, 11, 12}), 0.0);
-  b.on_frame(make_frame(kIdA, {0x22, 13, 14, 15, 16}), 0.0);  // unpadded last CF
+  b.on_frame(can_frame_of(kIdA, {0x21, 6, 7, 8, 9, 10, 11, 12}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x22, 13, 14, 15, 16}), 0.0);  // unpadded last CF
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(17, 0x00)});
 }
 
@@ -280,7 +280,7 @@ TEST(IsoTpLayout, UnpaddedClassicLastConsecutiveFrameIsShort) {
 TEST(IsoTpLayout, SequenceNumberWrapsFrom15To0) {
   // 125 = 6 + 17 * 7 bytes: CFs with SN 1..15, 0, 1.
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(125), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(125), 0.0), ok());
   EXPECT_EQ(pop(a).data[0], 0x10);
   a.on_frame(fc_continue(kIdB), 0.0);
   ByteList pcis;
@@ -290,7 +290,8 @@ TEST(IsoTpLayout, SequenceNumberWrapsFrom15To0) {
 }
 
 TEST(IsoTpLayout, FirstFrameLengthEscapeAbove4095Bytes) {
-  const Bytes m4095 = pattern(4095), m4096 = pattern(4096), m5000 = pattern(5000);
+  const Bytes m4095 = distinct_bytes(4095), m4096 = distinct_bytes(4096),
+              m5000 = distinct_bytes(5000);
   IsoTpEngine a(classic(true));
   ASSERT_EQ(a.start_send(m4095, 0.0), ok());
   EXPECT_EQ(bytes_of(pop(a)), concat({0x1F, 0xFF}, slice(m4095, 0, 6)));
@@ -314,7 +315,7 @@ TEST(IsoTpLayout, FirstFrameLengthEscapeAbove4095Bytes) {
 
 TEST(IsoTpLayout, CanFdSingleFrameEscapeAndPadding) {
   // 20 bytes on tx_dl 64: 00 14 + 20 = 22 bytes -> CAN FD length 24, two pad bytes.
-  const Bytes m20 = pattern(20);
+  const Bytes m20 = distinct_bytes(20);
   IsoTpEngine unset(fd(64, false));
   ASSERT_EQ(unset.start_send(m20, 0.0), ok());
   const CanFrame sf = pop(unset);
@@ -328,7 +329,7 @@ TEST(IsoTpLayout, CanFdSingleFrameEscapeAndPadding) {
   EXPECT_EQ(bytes_of(pop(aa)), concat(concat({0x00, 0x14}, m20), Bytes{0xAA, 0xAA}));
 
   // 62 bytes fill a 64-byte SF exactly.
-  const Bytes m62 = pattern(62);
+  const Bytes m62 = distinct_bytes(62);
   ASSERT_EQ(unset.start_send(m62, 0.0), ok());
   EXPECT_EQ(bytes_of(pop(unset)), concat({0x00, 0x3E}, m62));
   // Up to 7 bytes: the 1-byte PCI; lengths up to 8 are valid FD lengths as they are.
@@ -343,7 +344,7 @@ TEST(IsoTpLayout, CanFdSingleFrameEscapeAndPadding) {
 
 TEST(IsoTpLayout, CanFdFirstFrameFillsTxDlAndLastCfIsRoundedUp) {
   // 63 bytes on tx_dl 64: FF 10 3F + 62, CF 21 + 1 byte (2 bytes, a valid FD length).
-  const Bytes m63 = pattern(63);
+  const Bytes m63 = distinct_bytes(63);
   IsoTpEngine a(fd(64, false));
   ASSERT_EQ(a.start_send(m63, 0.0), ok());
   EXPECT_EQ(bytes_of(pop(a)), concat({0x10, 0x3F}, slice(m63, 0, 62)));
@@ -357,7 +358,7 @@ TEST(IsoTpLayout, CanFdFirstFrameFillsTxDlAndLastCfIsRoundedUp) {
   EXPECT_EQ(bytes_of(pop(padded)), (ByteList{0x21, m63[62], 0xCC, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
 
   // 145 = 62 + 63 + 20: the last CF carries 21 bytes -> length 24, 3 pad bytes.
-  const Bytes m145 = pattern(145);
+  const Bytes m145 = distinct_bytes(145);
   ASSERT_EQ(a.start_send(m145, 0.0), ok());
   EXPECT_EQ(bytes_of(pop(a)), concat({0x10, 0x91}, slice(m145, 0, 62)));
   a.on_frame(fc_continue(kIdB), 0.0);
@@ -382,7 +383,7 @@ TEST(IsoTpLayout, ExtendedIdsAndFlowControlPadding) {
   config.tx_id = 0x18DA10F1;
   config.rx_id = 0x18DAF110;
   IsoTpEngine b(config);
-  CanFrame ff = make_frame(0x18DAF110, {0x10, 0x0A, 1, 2, 3, 4, 5, 6});
+  CanFrame ff = can_frame_of(0x18DAF110, {0x10, 0x0A, 1, 2, 3, 4, 5, 6});
   EXPECT_EQ(b.on_frame(ff, 0.0).status, IsoTpFrameStatus::kNotForUs);  // 11-bit frame
   ff.extended = true;
   EXPECT_EQ(b.on_frame(ff, 0.0).status, IsoTpFrameStatus::kAccepted);
@@ -414,7 +415,7 @@ TEST(IsoTpRoundTrip, EveryFrameMatchesThePlanAndTheMessageArrivesWhole) {
       IsoTpConfig b_config = peer_of(c.config);
       b_config.block_size = c.block_size;
       IsoTpEngine a(c.config), b(b_config);
-      const Bytes message = pattern(size, static_cast<uint8_t>(size));
+      const Bytes message = distinct_bytes(size, static_cast<uint8_t>(size));
       ASSERT_EQ(a.start_send(message, 0.0), ok());
       const PairRun run = pump(a, b);
       ASSERT_TRUE(run.settled);
@@ -449,7 +450,7 @@ TEST(IsoTpRoundTrip, HandCountedFramesFor1500Bytes) {
     IsoTpConfig b_config = peer_of(config);
     b_config.block_size = block_size;
     IsoTpEngine a(config), b(b_config);
-    EXPECT_EQ(a.start_send(pattern(1500), 0.0), ok());
+    EXPECT_EQ(a.start_send(distinct_bytes(1500), 0.0), ok());
     const PairRun run = pump(a, b);
     EXPECT_EQ(run.b_received.size(), 1u);
     return std::pair{a.stats().frames_sent, b.stats().fc_sent};
@@ -463,7 +464,7 @@ TEST(IsoTpRoundTrip, MessagesInBothDirectionsAtOnce) {
   IsoTpConfig a_config = classic(true);
   a_config.block_size = 2;
   IsoTpEngine a(a_config), b(peer_of(classic(false)));
-  const Bytes to_b = pattern(1500, 1), to_a = pattern(700, 2);
+  const Bytes to_b = distinct_bytes(1500, 1), to_a = distinct_bytes(700, 2);
   ASSERT_EQ(a.start_send(to_b, 0.0), ok());
   ASSERT_EQ(b.start_send(to_a, 0.0), ok());
   const PairRun run = pump(a, b);
@@ -482,9 +483,9 @@ TEST(IsoTpRoundTrip, SuccessiveMessagesArriveInOrder) {
   std::vector<Bytes> received;
   double now_s = 0.0;
   for (std::size_t size : {5000, 3, 62, 63, 200}) {
-    sent.push_back(pattern(size, static_cast<uint8_t>(size)));
+    sent.push_back(distinct_bytes(size, static_cast<uint8_t>(size)));
     ASSERT_EQ(a.start_send(sent.back(), now_s), ok());
-    EXPECT_EQ(a.start_send(pattern(4), now_s),
+    EXPECT_EQ(a.start_send(distinct_bytes(4), now_s),
               std::make_error_code(std::errc::device_or_resource_busy));
     PairRun run = pump(a, b, now_s);
     for (Bytes& m : run.b_received) received.push_back(std::move(m));
@@ -510,11 +511,11 @@ TEST(IsoTpRoundTrip, ReceiverAboveItsMaximumAnswersOverflow) {
   IsoTpConfig a_config = classic(true);
   a_config.max_message_bytes = 100000;  // the sender would, the receiver (default) will not
   IsoTpEngine a(a_config), b(peer_of(classic(true)));
-  ASSERT_EQ(a.start_send(pattern(70000), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(70000), 0.0), ok());
   const PairRun run = pump(a, b);
   ASSERT_EQ(run.wire.size(), 2u);
   EXPECT_EQ(bytes_of(run.wire[0].tx.frame),
-            concat({0x10, 0x00, 0x00, 0x01, 0x11, 0x70}, slice(pattern(70000), 0, 2)));
+            concat({0x10, 0x00, 0x00, 0x01, 0x11, 0x70}, slice(distinct_bytes(70000), 0, 2)));
   EXPECT_EQ(bytes_of(run.wire[1].tx.frame),
             (ByteList{0x32, 0x00, 0x00, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
   EXPECT_EQ(run.a_results, std::vector{code(LinkErrc::kOverflow)});
@@ -525,9 +526,9 @@ TEST(IsoTpRoundTrip, ReceiverAboveItsMaximumAnswersOverflow) {
   IsoTpConfig large = fd(64, false);
   large.max_message_bytes = 70000;
   IsoTpEngine c(large), d(peer_of(large));
-  ASSERT_EQ(c.start_send(pattern(70000), 0.0), ok());
+  ASSERT_EQ(c.start_send(distinct_bytes(70000), 0.0), ok());
   const PairRun big = pump(c, d);
-  EXPECT_EQ(big.b_received, std::vector<Bytes>{pattern(70000)});
+  EXPECT_EQ(big.b_received, std::vector<Bytes>{distinct_bytes(70000)});
   EXPECT_EQ(big.a_results, std::vector{ok()});
 }
 
@@ -548,7 +549,7 @@ TEST(IsoTpTiming, StMinSeparatesConsecutiveFrames) {
     IsoTpConfig b_config = peer_of(classic(true));
     b_config.st_min_us = st_min_us;
     IsoTpEngine a(classic(true)), b(b_config);
-    ASSERT_EQ(a.start_send(pattern(500), 0.0), ok());
+    ASSERT_EQ(a.start_send(distinct_bytes(500), 0.0), ok());
     const PairRun run = pump(a, b);
     ASSERT_EQ(run.b_received.size(), 1u);
     const std::vector<double> times = cf_times(run);
@@ -565,7 +566,7 @@ TEST(IsoTpTiming, StMinAlsoHoldsAcrossBlocks) {
   b_config.st_min_us = 2000;
   b_config.block_size = 3;
   IsoTpEngine a(classic(true)), b(b_config);
-  ASSERT_EQ(a.start_send(pattern(100), 0.0), ok());  // 14 CFs, FCs after CF 3, 6, 9, 12
+  ASSERT_EQ(a.start_send(distinct_bytes(100), 0.0), ok());  // 14 CFs, FCs after CF 3, 6, 9, 12
   const PairRun run = pump(a, b);
   ASSERT_EQ(run.b_received.size(), 1u);
   const std::vector<double> times = cf_times(run);
@@ -576,7 +577,7 @@ TEST(IsoTpTiming, StMinAlsoHoldsAcrossBlocks) {
 
 TEST(IsoTpTiming, ReservedStMinFromThePeerMeans127Ms) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(20), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
   a.on_frame(fc_continue(kIdB, 0, 0x80), 0.0);
   EXPECT_TRUE(a.pop_frame(0.0));
@@ -587,7 +588,7 @@ TEST(IsoTpTiming, ReservedStMinFromThePeerMeans127Ms) {
 
 TEST(IsoTpTiming, PeerBlockSizeMakesTheSenderWaitAgain) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(100), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(100), 0.0), ok());
   pop(a);
   a.on_frame(fc_continue(kIdB, 2), 0.0);
   EXPECT_EQ(pop(a, 0.1).data[0], 0x21);
@@ -600,7 +601,7 @@ TEST(IsoTpTiming, PeerBlockSizeMakesTheSenderWaitAgain) {
 
 TEST(IsoTpTiming, ReportedSendTimesRebaseStMinNBsAndNCr) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(30), 0.0), ok());  // FF + 4 CFs
+  ASSERT_EQ(a.start_send(distinct_bytes(30), 0.0), ok());  // FF + 4 CFs
   pop(a, 0.0);
   a.on_frame_sent(IsoTpFrameType::kFirst, 0.3);  // the FF left late: N_Bs runs from 0.3
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.3);
@@ -617,7 +618,7 @@ TEST(IsoTpTiming, ReportedSendTimesRebaseStMinNBsAndNCr) {
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.5);
 
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   EXPECT_EQ(pop(b, 0.0).data[0], 0x30);
   b.on_frame_sent(IsoTpFrameType::kFlowControl, 0.25);
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.25);
@@ -625,10 +626,10 @@ TEST(IsoTpTiming, ReportedSendTimesRebaseStMinNBsAndNCr) {
 
 TEST(IsoTpTiming, FlowControlWaitRestartsNBs) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(20), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.0);
-  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x31, 0x00, 0x00}), 0.9).status,
+  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x31, 0x00, 0x00}), 0.9).status,
             IsoTpFrameStatus::kAccepted);
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.9);
   a.poll(1.5);
@@ -641,9 +642,9 @@ TEST(IsoTpTiming, FlowControlWaitRestartsNBs) {
   EXPECT_EQ(a.stats().fc_wait_received, 1u);
 
   IsoTpEngine stalled(classic(true));  // WAIT and then nothing: N_Bs from the WAIT
-  ASSERT_EQ(stalled.start_send(pattern(20), 0.0), ok());
+  ASSERT_EQ(stalled.start_send(distinct_bytes(20), 0.0), ok());
   pop(stalled);
-  stalled.on_frame(make_frame(kIdB, {0x31, 0x00, 0x00}), 0.9);
+  stalled.on_frame(can_frame_of(kIdB, {0x31, 0x00, 0x00}), 0.9);
   stalled.poll(1.899);
   EXPECT_TRUE(send_results(stalled).empty());
   stalled.poll(1.9);
@@ -656,7 +657,7 @@ TEST(IsoTpTimeout, NoFlowControlEndsTheSendWithNBs) {
   IsoTpConfig config = classic(true);
   config.n_bs_timeout_s = 0.25;
   IsoTpEngine a(config);
-  ASSERT_EQ(a.start_send(pattern(100), 2.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(100), 2.0), ok());
   pop(a, 2.0);
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 2.25);
   a.poll(2.2499);
@@ -679,7 +680,7 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
   config.n_as_timeout_s = 0.5;
   IsoTpEngine a(config);
   a.expect_tx_confirmations();
-  ASSERT_EQ(a.start_send(pattern(100), 2.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(100), 2.0), ok());
   pop(a, 2.0);
   const auto ff = sim_link::IsoTpFrameType::kFirst;
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 2.75);
@@ -695,7 +696,7 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
   // A confirmation that never comes: N_As + N_Bs after the pop.
   IsoTpEngine b(config);
   b.expect_tx_confirmations();
-  ASSERT_EQ(b.start_send(pattern(100), 0.0), ok());
+  ASSERT_EQ(b.start_send(distinct_bytes(100), 0.0), ok());
   pop(b, 0.0);
   b.poll(0.7499);
   EXPECT_TRUE(send_results(b).empty());
@@ -707,7 +708,7 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
   peer.n_as_timeout_s = 0.5;
   IsoTpEngine r(peer);
   r.expect_tx_confirmations();
-  r.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  r.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   pop(r);
   const auto fc = sim_link::IsoTpFrameType::kFlowControl;
   EXPECT_DOUBLE_EQ(r.next_deadline_s(), 1.5);  // N_Ar + N_Cr
@@ -717,17 +718,17 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
 
 TEST(IsoTpTimeout, MissingConsecutiveFrameEndsTheReceptionWithNCr) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   pop(b);  // FC
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.0);
-  b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.5);
+  b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.5);
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.5);
   b.poll(1.4999);
   EXPECT_TRUE(b.receiving());
   b.poll(1.5);
   EXPECT_FALSE(b.receiving());
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kTimeoutCr)});
-  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x22, 14, 15, 16, 17, 18, 19, 20}), 1.6).error,
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x22, 14, 15, 16, 17, 18, 19, 20}), 1.6).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_TRUE(messages(b).empty());
   EXPECT_EQ(b.stats().receive_failures, 1u);
@@ -735,9 +736,9 @@ TEST(IsoTpTimeout, MissingConsecutiveFrameEndsTheReceptionWithNCr) {
 
 TEST(IsoTpTimeout, AFrameArrivingAfterItsDeadlineIsTooLate) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0);
   // No poll in between: on_frame fires the due N_Cr first.
-  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x21, 7, 8}), 1.0).error,
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x21, 7, 8}), 1.0).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kTimeoutCr)});
   EXPECT_TRUE(messages(b).empty());
@@ -747,14 +748,14 @@ TEST(IsoTpTimeout, AFrameArrivingAfterItsDeadlineIsTooLate) {
 
 TEST(IsoTpReject, WrongSequenceAbandonsTheReception) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   const IsoTpFrameResult result =
-      b.on_frame(make_frame(kIdA, {0x22, 7, 8, 9, 10, 11, 12, 13}), 0.0);
+      b.on_frame(can_frame_of(kIdA, {0x22, 7, 8, 9, 10, 11, 12, 13}), 0.0);
   EXPECT_EQ(result.status, IsoTpFrameStatus::kDropped);
   EXPECT_EQ(result.error, code(LinkErrc::kWrongSequence));
   EXPECT_FALSE(b.receiving());
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kWrongSequence)});
-  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.0).error,
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.0).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_TRUE(messages(b).empty());
   EXPECT_EQ(b.stats().frames_dropped, 2u);
@@ -769,10 +770,10 @@ struct MalformedCase {
   bool abandons;  // a reception was in progress and ends
 };
 
-CanFrame fd_frame(const ByteList& bytes) { return make_frame(kIdA, bytes, true); }
+CanFrame fd_frame(const ByteList& bytes) { return can_frame_of(kIdA, bytes, true); }
 
 CanFrame oversized_len_frame() {
-  CanFrame frame = make_frame(kIdA, {0x05, 1, 2, 3, 4, 5});
+  CanFrame frame = can_frame_of(kIdA, {0x05, 1, 2, 3, 4, 5});
   frame.len = 200;  // beyond the 64-byte array
   return frame;
 }
@@ -780,92 +781,97 @@ CanFrame oversized_len_frame() {
 std::vector<MalformedCase> malformed_cases() {
   const IsoTpConfig c = peer_of(classic(true));
   const IsoTpConfig f = peer_of(fd(64, false));
-  const CanFrame ff20 = make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6});
+  const CanFrame ff20 = can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6});
   const CanFrame fd_ff_dl8 = fd_frame({0x10, 20, 1, 2, 3, 4, 5, 6});
   using E = LinkErrc;
   return {
-      {"SF_DL 0", c, {}, make_frame(kIdA, {0x00, 1, 2, 3, 4, 5, 6, 7}), E::kMalformedFrame, false},
-      {"SF_DL beyond frame", c, {}, make_frame(kIdA, {0x07, 1, 2, 3}), E::kMalformedFrame, false},
+      {"SF_DL 0",
+       c,
+       {},
+       can_frame_of(kIdA, {0x00, 1, 2, 3, 4, 5, 6, 7}),
+       E::kMalformedFrame,
+       false},
+      {"SF_DL beyond frame", c, {}, can_frame_of(kIdA, {0x07, 1, 2, 3}), E::kMalformedFrame, false},
       {"SF_DL 8 classic",
        c,
        {},
-       make_frame(kIdA, {0x08, 1, 2, 3, 4, 5, 6, 7}),
+       can_frame_of(kIdA, {0x08, 1, 2, 3, 4, 5, 6, 7}),
        E::kMalformedFrame,
        false},
       {"FD SF > 8 without escape",
        f,
        {},
-       fd_frame(concat({0x05}, pattern(11))),
+       fd_frame(concat({0x05}, distinct_bytes(11))),
        E::kMalformedFrame,
        false},
       {"FD SF escape beyond frame",
        f,
        {},
-       fd_frame(concat({0x00, 11}, pattern(10))),
+       fd_frame(concat({0x00, 11}, distinct_bytes(10))),
        E::kMalformedFrame,
        false},
       {"FD SF escape length 0",
        f,
        {},
-       fd_frame(concat({0x00, 0}, pattern(10))),
+       fd_frame(concat({0x00, 0}, distinct_bytes(10))),
        E::kMalformedFrame,
        false},
       {"FF shorter than 8",
        c,
        {},
-       make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5}),
+       can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5}),
        E::kMalformedFrame,
        false},
       {"FF_DL 7 fits an SF",
        c,
        {},
-       make_frame(kIdA, {0x10, 7, 1, 2, 3, 4, 5, 6}),
+       can_frame_of(kIdA, {0x10, 7, 1, 2, 3, 4, 5, 6}),
        E::kMalformedFrame,
        false},
       {"FD FF_DL 62 fits an SF",
        f,
        {},
-       fd_frame(concat({0x10, 62}, pattern(62))),
+       fd_frame(concat({0x10, 62}, distinct_bytes(62))),
        E::kMalformedFrame,
        false},
       {"FF escape for 4095",
        c,
        {},
-       make_frame(kIdA, {0x10, 0, 0, 0, 0x0F, 0xFF, 1, 2}),
+       can_frame_of(kIdA, {0x10, 0, 0, 0, 0x0F, 0xFF, 1, 2}),
        E::kMalformedFrame,
        false},
       {"FF escape for 0",
        c,
        {},
-       make_frame(kIdA, {0x10, 0, 0, 0, 0, 0, 1, 2}),
+       can_frame_of(kIdA, {0x10, 0, 0, 0, 0, 0, 1, 2}),
        E::kMalformedFrame,
        false},
-      {"CF truncated", c, {ff20}, make_frame(kIdA, {0x21, 1, 2}), E::kMalformedFrame, true},
-      {"CF without data", c, {ff20}, make_frame(kIdA, {0x21}), E::kMalformedFrame, true},
+      {"CF truncated", c, {ff20}, can_frame_of(kIdA, {0x21, 1, 2}), E::kMalformedFrame, true},
+      {"CF without data", c, {ff20}, can_frame_of(kIdA, {0x21}), E::kMalformedFrame, true},
       {"CF longer than the FF",
        f,
        {fd_ff_dl8},
-       fd_frame(concat({0x21}, pattern(11))),
+       fd_frame(concat({0x21}, distinct_bytes(11))),
        E::kMalformedFrame,
        true},
       {"SF_DL 0 during a reception",
        c,
        {ff20},
-       make_frame(kIdA, {0x00, 1}),
+       can_frame_of(kIdA, {0x00, 1}),
        E::kMalformedFrame,
        true},
       {"len beyond 64", c, {}, oversized_len_frame(), E::kMalformedFrame, false},
       {"classic len 9",
        c,
        {},
-       make_frame(kIdA, {0x05, 1, 2, 3, 4, 5, 6, 7, 8}),
+       can_frame_of(kIdA, {0x05, 1, 2, 3, 4, 5, 6, 7, 8}),
        E::kMalformedFrame,
        false},
       {"FD frame on a classic link", c, {}, fd_frame({0x03, 1, 2, 3}), E::kMalformedFrame, false},
-      {"empty frame", c, {}, make_frame(kIdA, {}), E::kMalformedFrame, false},
-      {"reserved PCI type", c, {ff20}, make_frame(kIdA, {0x45, 1, 2}), E::kMalformedFrame, false},
-      {"CF while idle", c, {}, make_frame(kIdA, {0x21, 1, 2, 3}), E::kUnexpectedFrame, false},
-      {"FC while not sending", c, {}, make_frame(kIdA, {0x30, 0, 0}), E::kUnexpectedFrame, false},
+      {"empty frame", c, {}, can_frame_of(kIdA, {}), E::kMalformedFrame, false},
+      {"reserved PCI type", c, {ff20}, can_frame_of(kIdA, {0x45, 1, 2}), E::kMalformedFrame, false},
+      {"CF while idle", c, {}, can_frame_of(kIdA, {0x21, 1, 2, 3}), E::kUnexpectedFrame, false},
+      {"FC while not sending", c, {}, can_frame_of(kIdA, {0x30, 0, 0}), E::kUnexpectedFrame, false},
   };
 }
 
@@ -884,7 +890,7 @@ TEST(IsoTpReject, MalformedFramesAreDroppedAndNothingIsDelivered) {
     EXPECT_EQ(b.receiving(), !m.setup.empty() && !m.abandons);
     EXPECT_EQ(receive_errors(b).size(), m.abandons ? 1u : 0u);
     // The engine still works: a valid SF right after is delivered.
-    EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x02, 0xAB, 0xCD}), 0.0).status,
+    EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x02, 0xAB, 0xCD}), 0.0).status,
               IsoTpFrameStatus::kAccepted);
     EXPECT_EQ(messages(b), std::vector<Bytes>{Bytes({0xAB, 0xCD})});
   }
@@ -893,37 +899,37 @@ TEST(IsoTpReject, MalformedFramesAreDroppedAndNothingIsDelivered) {
 TEST(IsoTpReject, BoundaryLengthsThatAreValidAreAccepted) {
   // Positive controls next to the malformed cases above.
   IsoTpEngine f(peer_of(fd(64, false)));
-  EXPECT_EQ(f.on_frame(fd_frame(concat({0x10, 63}, pattern(62))), 0.0).status,
+  EXPECT_EQ(f.on_frame(fd_frame(concat({0x10, 63}, distinct_bytes(62))), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // FF_DL 63 is the FD minimum for CAN_DL 64
-  EXPECT_EQ(f.on_frame(fd_frame(concat({0x00, 10}, pattern(10))), 0.0).status,
+  EXPECT_EQ(f.on_frame(fd_frame(concat({0x00, 10}, distinct_bytes(10))), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // SF_DL = CAN_DL - 2 (and replaces the reception)
   EXPECT_EQ(receive_errors(f), std::vector{code(LinkErrc::kUnexpectedFrame)});
-  EXPECT_EQ(messages(f), std::vector<Bytes>{pattern(10)});
+  EXPECT_EQ(messages(f), std::vector<Bytes>{distinct_bytes(10)});
   IsoTpEngine c(peer_of(classic(false)));
-  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x10, 0, 0, 0, 0x10, 0x00, 1, 2}), 0.0).status,
+  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x10, 0, 0, 0, 0x10, 0x00, 1, 2}), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // escape for 4096
-  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x07, 1, 2, 3, 4, 5, 6, 7}), 0.0).status,
+  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x07, 1, 2, 3, 4, 5, 6, 7}), 0.0).status,
             IsoTpFrameStatus::kAccepted);
-  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0).status,
+  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // FF_DL 8 is the classic minimum
-  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x21, 7, 8}), 0.0).status, IsoTpFrameStatus::kAccepted);
+  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x21, 7, 8}), 0.0).status, IsoTpFrameStatus::kAccepted);
   EXPECT_EQ(messages(c), (std::vector{iota_bytes(7, 1), iota_bytes(8, 1)}));
 }
 
 TEST(IsoTpReject, ReservedPciDuringAReceptionLeavesItRunning) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 9, 1, 2, 3, 4, 5, 6}), 0.0);
-  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0xF0, 1}), 0.0).error, code(LinkErrc::kMalformedFrame));
-  b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 9, 1, 2, 3, 4, 5, 6}), 0.0);
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0xF0, 1}), 0.0).error, code(LinkErrc::kMalformedFrame));
+  b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9}), 0.0);
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(9, 1)});
 }
 
 TEST(IsoTpReject, NewFirstFrameReplacesAReceptionInProgress) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
-  b.on_frame(make_frame(kIdA, {0x10, 9, 11, 12, 13, 14, 15, 16}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x10, 9, 11, 12, 13, 14, 15, 16}), 0.0);
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kUnexpectedFrame)});
-  b.on_frame(make_frame(kIdA, {0x21, 17, 18, 19}), 0.0);
+  b.on_frame(can_frame_of(kIdA, {0x21, 17, 18, 19}), 0.0);
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(9, 11)});
   EXPECT_TRUE(b.pop_frame(0.0));  // two FCs were queued, one per FF
   EXPECT_TRUE(b.pop_frame(0.0));
@@ -932,18 +938,20 @@ TEST(IsoTpReject, NewFirstFrameReplacesAReceptionInProgress) {
 
 TEST(IsoTpReject, BadFlowControlEndsTheSend) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(20), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
-  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x35, 0, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
+  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x35, 0, 0}), 0.0).error,
+            code(LinkErrc::kMalformedFrame));
   EXPECT_EQ(send_results(a), std::vector{code(LinkErrc::kMalformedFrame)});
   EXPECT_FALSE(a.sending());
 
-  ASSERT_EQ(a.start_send(pattern(20), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
-  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x30, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
+  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x30, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
   EXPECT_EQ(send_results(a), std::vector{code(LinkErrc::kMalformedFrame)});
 
-  ASSERT_EQ(a.start_send(pattern(20), 0.0), ok());  // an FC before the FF went out is ignored
+  ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0),
+            ok());  // an FC before the FF went out is ignored
   EXPECT_EQ(a.on_frame(fc_continue(kIdB), 0.0).error, code(LinkErrc::kUnexpectedFrame));
   EXPECT_EQ(pop(a).data[0], 0x10);
   EXPECT_FALSE(a.pop_frame(0.0));
@@ -951,8 +959,8 @@ TEST(IsoTpReject, BadFlowControlEndsTheSend) {
 
 TEST(IsoTpReject, FramesForOtherIdsAreIgnoredNotCounted) {
   IsoTpEngine b(peer_of(classic(true)));
-  EXPECT_EQ(b.on_frame(make_frame(0x123, {0x02, 1, 2}), 0.0).status, IsoTpFrameStatus::kNotForUs);
-  EXPECT_EQ(b.on_frame(make_frame(kIdB, {0x02, 1, 2}), 0.0).status,
+  EXPECT_EQ(b.on_frame(can_frame_of(0x123, {0x02, 1, 2}), 0.0).status, IsoTpFrameStatus::kNotForUs);
+  EXPECT_EQ(b.on_frame(can_frame_of(kIdB, {0x02, 1, 2}), 0.0).status,
             IsoTpFrameStatus::kNotForUs);  // our own tx id
   EXPECT_EQ(b.stats().frames_ignored, 2u);
   EXPECT_EQ(b.stats().frames_received, 0u);
@@ -961,7 +969,7 @@ TEST(IsoTpReject, FramesForOtherIdsAreIgnoredNotCounted) {
 
 TEST(IsoTpReject, AbortSendReportsTheGivenError) {
   IsoTpEngine a(classic(true));
-  ASSERT_EQ(a.start_send(pattern(100), 0.0), ok());
+  ASSERT_EQ(a.start_send(distinct_bytes(100), 0.0), ok());
   pop(a);
   a.abort_send(std::make_error_code(std::errc::io_error));
   EXPECT_EQ(send_results(a), std::vector{std::make_error_code(std::errc::io_error)});
@@ -978,7 +986,7 @@ TEST(IsoTpProperty, EveryTruncationDeliversTheMessageWholeOrNothing) {
   for (const IsoTpConfig& config : {classic(true), classic(false), fd(64, true), fd(16, false)}) {
     for (std::size_t size : {5, 20, 100, 300}) {
       SCOPED_TRACE("tx_dl " + std::to_string(config.tx_dl) + " size " + std::to_string(size));
-      const Bytes message = pattern(size, 9);
+      const Bytes message = distinct_bytes(size, 9);
       IsoTpEngine a(config), b(peer_of(config));
       ASSERT_EQ(a.start_send(message, 0.0), ok());
       const PairRun run = pump(a, b);
@@ -1048,7 +1056,7 @@ TEST(IsoTpProperty, RandomGarbageNeverBreaksTheEngine) {
   constexpr std::size_t kFrames = 10000;
   for (std::size_t i = 0; i < kFrames; ++i) {
     if (!engine.sending()) {
-      EXPECT_EQ(engine.start_send(pattern(200), now_s), ok());
+      EXPECT_EQ(engine.start_send(distinct_bytes(200), now_s), ok());
     }
     const IsoTpFrameResult result = engine.on_frame(garbage_frame(rng, config), now_s);
     accepted += result.status == IsoTpFrameStatus::kAccepted ? 1 : 0;
@@ -1087,9 +1095,9 @@ TEST(IsoTpProperty, RandomGarbageNeverBreaksTheEngine) {
   now_s += 10.0;
   engine.poll(now_s);
   IsoTpEngine peer(peer_of(config));
-  ASSERT_EQ(peer.start_send(pattern(1500, 3), now_s), ok());
+  ASSERT_EQ(peer.start_send(distinct_bytes(1500, 3), now_s), ok());
   const PairRun run = pump(peer, engine, now_s);
-  EXPECT_EQ(run.b_received, std::vector<Bytes>{pattern(1500, 3)});
+  EXPECT_EQ(run.b_received, std::vector<Bytes>{distinct_bytes(1500, 3)});
   EXPECT_EQ(run.a_results, std::vector{ok()});
 }
 

@@ -20,22 +20,17 @@ namespace qlio::link {
 namespace {
 
 using namespace std::chrono_literals;
+using test::pattern;
 using test::receive_n;
 using test::run_until;
 
-constexpr uint32_t kIdA = 0x7E0;
-constexpr uint32_t kIdB = 0x7E8;
-
-Bytes pattern(std::size_t n, uint8_t seed) {
-  Bytes out(n);
-  for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<uint8_t>(i * 13 + i / 256 + seed);
-  return out;
-}
+constexpr uint32_t kEndAId = 0x7E0;
+constexpr uint32_t kEndBId = 0x7E8;
 
 IsoTpConfig config_a(bool fd) {
   IsoTpConfig config;
-  config.tx_id = kIdA;
-  config.rx_id = kIdB;
+  config.tx_id = kEndAId;
+  config.rx_id = kEndBId;
   config.padding = 0xCC;
   if (fd) {
     config.fd = true;
@@ -305,7 +300,7 @@ TEST(IsoTpTransport, ReceiverThatNeverSendsFlowControlFailsTheSendWithNBs) {
   a.async_send(Bytes{9, 8, 7}, [&](std::error_code ec) { results.push_back(ec); });
   ASSERT_TRUE(run_until(io, [&] { return results.size() == 2; }));
   EXPECT_FALSE(results[1]);
-  EXPECT_EQ(bus.log().back().frame, raw_frame(kIdA, {0x03, 9, 8, 7, 0xCC, 0xCC, 0xCC, 0xCC}));
+  EXPECT_EQ(bus.log().back().frame, raw_frame(kEndAId, {0x03, 9, 8, 7, 0xCC, 0xCC, 0xCC, 0xCC}));
 }
 
 TEST(IsoTpTransport, MissingConsecutiveFramesAreCountedAndSkipped) {
@@ -318,13 +313,13 @@ TEST(IsoTpTransport, MissingConsecutiveFramesAreCountedAndSkipped) {
   std::vector<Bytes> received;
   std::vector<std::error_code> errors;
   receive_n(a, 1, received, errors);
-  peer.async_write(raw_frame(kIdB, {0x10, 20, 1, 2, 3, 4, 5, 6}), [](std::error_code) {});
+  peer.async_write(raw_frame(kEndBId, {0x10, 20, 1, 2, 3, 4, 5, 6}), [](std::error_code) {});
   ASSERT_TRUE(run_until(
       io, [&] { return a.stats().messages_failed == 1; }, 5s));
   EXPECT_TRUE(received.empty());
   EXPECT_EQ(bus.frames_written(0), 1u);  // a answered the FF with its FC
-  EXPECT_EQ(bus.log().back().frame, raw_frame(kIdA, {0x30, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
-  peer.async_write(raw_frame(kIdB, {0x02, 0xAB, 0xCD}), [](std::error_code) {});
+  EXPECT_EQ(bus.log().back().frame, raw_frame(kEndAId, {0x30, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
+  peer.async_write(raw_frame(kEndBId, {0x02, 0xAB, 0xCD}), [](std::error_code) {});
   ASSERT_TRUE(run_until(io, [&] { return !received.empty(); }));
   EXPECT_EQ(received[0], (Bytes{0xAB, 0xCD}));
   EXPECT_TRUE(errors.empty());
@@ -352,7 +347,7 @@ TEST(IsoTpTransport, CloseCancelsPendingHandlersWithClosed) {
   a.async_send(Bytes{1}, [&](std::error_code ec) { sends.push_back(ec); });
   a.async_receive([&](std::error_code ec, Bytes) { receives.push_back(ec); });
   std::error_code channel_write;
-  node.async_write(raw_frame(kIdA, {0x01, 1}), [&](std::error_code ec) { channel_write = ec; });
+  node.async_write(raw_frame(kEndAId, {0x01, 1}), [&](std::error_code ec) { channel_write = ec; });
   ASSERT_TRUE(run_until(io, [&] { return sends.size() == 3 && receives.size() == 2; }));
   io.run_for(200ms);            // past any timer the transport might still have had
   EXPECT_EQ(sends.size(), 3u);  // each handler ran exactly once

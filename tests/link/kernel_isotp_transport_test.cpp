@@ -33,11 +33,7 @@ using test::FrameCollector;
 using test::pattern;
 using test::receive_n;
 using test::run_until;
-
-std::string vcan_name() {
-  const char* name = std::getenv("QLIO_VCAN");
-  return name != nullptr && *name != '\0' ? name : "vcan0";
-}
+using test::vcan_name;
 
 /// errno of socket(PF_CAN, SOCK_DGRAM, CAN_ISOTP), 0 if the kernel has can-isotp.
 int isotp_socket_errno() {

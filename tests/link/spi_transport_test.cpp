@@ -182,15 +182,15 @@ TEST(SpiTransport, TheSendHandlerRunsWhenTheLastTransferEnded) {
   EXPECT_EQ(master->transfers(), 7U);
 }
 
-struct PacingRun {
+struct SpiPacingRun {
   double send_s = 0.0;     ///< first send queued -> last send handler
   double receive_s = 0.0;  ///< first send queued -> last message received
   uint64_t transfers = 0;
 };
 
 /// Sends `messages` messages of `bytes` bytes one way, back to back.
-PacingRun run_pacing(const SpiTransportConfig& config, bool from_master, std::size_t messages,
-                     std::size_t bytes) {
+SpiPacingRun run_spi_pacing(const SpiTransportConfig& config, bool from_master,
+                            std::size_t messages, std::size_t bytes) {
   boost::asio::io_context io;
   auto [master, slave] = make_spi_socket_pair(io, config);
   EXPECT_TRUE(run_until(io, [&] { return slave->connected(); }));
@@ -202,7 +202,7 @@ PacingRun run_pacing(const SpiTransportConfig& config, bool from_master, std::si
   std::vector<Bytes> to_send;
   for (std::size_t i = 0; i < messages; ++i)
     to_send.push_back(pattern(bytes, static_cast<uint32_t>(i)));
-  PacingRun run;
+  SpiPacingRun run;
   const auto start = Clock::now();
   for (std::size_t i = 0; i < messages; ++i) {
     tx.async_send(to_send[i], [&](std::error_code ec) {
@@ -231,7 +231,7 @@ PacingRun run_pacing(const SpiTransportConfig& config, bool from_master, std::si
 void expect_paced_at(double sck_hz, bool from_master, std::size_t messages) {
   constexpr std::size_t kBytes = 5000;
   const SpiTransportConfig config{.socket_path = spi_socket_path("pace"), .sck_hz = sck_hz};
-  const PacingRun run = run_pacing(config, from_master, messages, kBytes);
+  const SpiPacingRun run = run_spi_pacing(config, from_master, messages, kBytes);
   const sim_link::MessageTiming one = sim_link::message_timing(model_of(config), kBytes);
   EXPECT_EQ(run.transfers, messages * one.frames);
   // Back to back: every message occupies the bus, the last one until its delivery.

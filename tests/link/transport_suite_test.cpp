@@ -48,11 +48,7 @@ struct TransportBackend {
 constexpr std::size_t kSuiteMaxMessageBytes = 8192;
 
 // ---- SocketCAN backends: ISO-TP on $QLIO_VCAN (default vcan0), skipped without it ----------
-
-std::string vcan_name() {
-  const char* name = std::getenv("QLIO_VCAN");
-  return name != nullptr && *name != '\0' ? name : "vcan0";
-}
+using test::vcan_name;
 
 /// The ISO-TP settings of one end (the daemons' ids, CAN FD with BRS, 0xCC padding).
 IsoTpConfig suite_isotp(bool a_end, bool fd) {

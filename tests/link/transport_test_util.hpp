@@ -4,13 +4,15 @@
 #include <boost/asio/io_context.hpp>
 #include <chrono>
 #include <cstdint>
+#include <cstdlib>
 #include <functional>
-#include <random>
+#include <string>
 #include <system_error>
 #include <vector>
 
 #include "link/isotp.hpp"
 #include "link/transport.hpp"
+#include "tests/link/bytes_test_util.hpp"
 
 namespace qlio::link::test {
 
@@ -38,20 +40,10 @@ inline bool run_until(boost::asio::io_context& io, const std::function<bool()>& 
   return done();
 }
 
-/// n pseudo-random bytes (zeros included), reproducible from seed.
-inline Bytes pattern(std::size_t n, uint32_t seed) {
-  std::mt19937 rng(seed);
-  Bytes out(n);
-  for (auto& byte : out) byte = static_cast<uint8_t>(rng());
-  return out;
-}
-
-/// n bytes without a zero: their UART frame has exactly sim_link::uart_frame_bytes(n) bytes
-/// unless n % 254 is 251..253.
-inline Bytes zero_free(std::size_t n) {
-  Bytes out(n);
-  for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<uint8_t>(i % 255 + 1);
-  return out;
+/// The name of the vcan interface the SocketCAN tests use: $QLIO_VCAN, else vcan0.
+inline std::string vcan_name() {
+  const char* name = std::getenv("QLIO_VCAN");
+  return name != nullptr && *name != '\0' ? name : "vcan0";
 }
 
 /// Receives `count` messages on `end` one after the other into out (errors end the loop).

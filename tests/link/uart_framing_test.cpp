@@ -9,6 +9,7 @@
 
 #include "link/errors.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "tests/link/bytes_test_util.hpp"
 
 namespace qlio::link {
 namespace {
@@ -28,11 +29,7 @@ Bytes zero_free_payload(std::size_t n) {
   return out;
 }
 
-Bytes concat(std::initializer_list<Bytes> parts) {
-  Bytes out;
-  for (const Bytes& part : parts) out.insert(out.end(), part.begin(), part.end());
-  return out;
-}
+using test::concat;
 
 Payloads feed_all(UartDeframer& deframer, const Bytes& stream, std::size_t chunk) {
   Payloads out;

@@ -148,20 +148,20 @@ TEST(UartTransport, GarbageOnTheRawPtyIsDroppedAndCountedWhileTheFramesAroundItA
   EXPECT_EQ(stats.wire_bytes_received, written);
 }
 
-struct PacingRun {
+struct UartPacingRun {
   double send_elapsed_s = 0.0;     ///< first send queued -> last send handler
   double receive_elapsed_s = 0.0;  ///< first send queued -> last message received
   uint64_t wire_bytes = 0;
 };
 
 /// Sends `messages` zero-free messages of `bytes` bytes from one pty end to the other.
-PacingRun run_pacing(uint32_t baud, bool pacing, std::size_t messages, std::size_t bytes) {
+UartPacingRun run_uart_pacing(uint32_t baud, bool pacing, std::size_t messages, std::size_t bytes) {
   boost::asio::io_context io;
   auto [tx, rx] = make_pty_uart_pair(io, {.baud_bps = baud, .pacing = pacing});
   std::vector<Bytes> received;
   std::vector<std::error_code> errors;
   std::size_t sent = 0;
-  PacingRun run;
+  UartPacingRun run;
   const auto start = Clock::now();
   for (std::size_t i = 0; i < messages; ++i) {
     tx->async_send(zero_free(bytes), [&](std::error_code ec) {
@@ -186,7 +186,7 @@ PacingRun run_pacing(uint32_t baud, bool pacing, std::size_t messages, std::size
 
 void expect_paced_at(uint32_t baud) {
   // 20 messages of 1000 bytes: 20 * 1009 framed bytes = 20180 bytes.
-  const PacingRun run = run_pacing(baud, true, 20, 1000);
+  const UartPacingRun run = run_uart_pacing(baud, true, 20, 1000);
   const double theory_s = uart_wire_time_s(run.wire_bytes, baud);
   const double send_bps =
       kUartBitsPerByte * static_cast<double>(run.wire_bytes) / run.send_elapsed_s;
@@ -208,7 +208,7 @@ TEST(UartTransportPacing, TwentyKilobytesAt115200BaudTakeTheirWireTime) { expect
 
 TEST(UartTransportPacing, WithoutPacingAPtyIsFarFasterThanTheBaudRate) {
   // The pty itself does not pace: the rate above comes from the software pacing alone.
-  const PacingRun run = run_pacing(115200, false, 20, 1000);
+  const UartPacingRun run = run_uart_pacing(115200, false, 20, 1000);
   EXPECT_LT(run.receive_elapsed_s, 0.25 * uart_wire_time_s(run.wire_bytes, 115200));
 }
 
