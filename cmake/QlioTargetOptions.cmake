@@ -39,10 +39,17 @@ function(qlio_set_target_options target)
   target_compile_features(${target} PUBLIC cxx_std_20)
 endfunction()
 
-# qlio_add_library(<folder>): one static library per architecture folder, named qlio_<folder>,
-# built from the folder's .cpp files, with the repository root on the include path.
+# qlio_add_library(<folder> [SEPARATE <source>...]): one static library per architecture folder,
+# named qlio_<folder>, built from the folder's .cpp files, with the repository root on the include
+# path. SEPARATE names sources that a unity build (CMAKE_UNITY_BUILD, scripts/build.sh) compiles
+# on their own: those whose pimpl holds types from the file's anonymous namespace, which GCC's
+# -Wsubobject-linkage reports once the file is included in a batch (it then looks like a header).
 function(qlio_add_library folder)
+  cmake_parse_arguments(ARG "" "" "SEPARATE" ${ARGN})
   file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+  if(ARG_SEPARATE)
+    set_source_files_properties(${ARG_SEPARATE} PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
+  endif()
   add_library(qlio_${folder} STATIC ${_sources})
   add_library(qlio::${folder} ALIAS qlio_${folder})
   target_include_directories(qlio_${folder} PUBLIC ${PROJECT_SOURCE_DIR})

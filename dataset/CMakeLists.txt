@@ -1,4 +1,4 @@
-qlio_add_library(dataset)
+qlio_add_library(dataset SEPARATE bag_source.cpp)
 target_link_libraries(qlio_dataset
   PUBLIC qlio::common Eigen3::Eigen
   PUBLIC yaml-cpp fmt::fmt

@@ -2,7 +2,7 @@ find_package(Boost 1.74 REQUIRED)  # Asio (header-only)
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(PCAP REQUIRED IMPORTED_TARGET libpcap)
-qlio_add_library(link)
+qlio_add_library(link SEPARATE can_bus_client.cpp can_bus_server.cpp memory_can_bus.cpp socketcan_channel.cpp)
 target_link_libraries(qlio_link PUBLIC qlio::common qlio::sim_link Boost::headers Threads::Threads
   PRIVATE fmt::fmt PkgConfig::PCAP)
 
