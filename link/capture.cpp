@@ -11,6 +11,7 @@
 #include <optional>
 
 #include "common/stamp.hpp"
+#include "link/little_endian.hpp"
 
 namespace qlio::link {
 namespace {
@@ -58,15 +59,6 @@ void check_frame(const CanFrame& frame, std::string_view path) {
   }
 }
 
-void put_u16_le(std::vector<uint8_t>& out, uint16_t v) {
-  out.push_back(static_cast<uint8_t>(v));
-  out.push_back(static_cast<uint8_t>(v >> 8));
-}
-
-void put_u32_le(std::vector<uint8_t>& out, uint32_t v) {
-  for (int shift = 0; shift < 32; shift += 8) out.push_back(static_cast<uint8_t>(v >> shift));
-}
-
 void put_u32_be(std::vector<uint8_t>& out, uint32_t v) {
   for (int shift = 24; shift >= 0; shift -= 8) out.push_back(static_cast<uint8_t>(v >> shift));
 }
@@ -80,8 +72,8 @@ void pad_to_4(std::vector<uint8_t>& out) {
 }
 
 void put_option(std::vector<uint8_t>& out, uint16_t code, std::span<const uint8_t> value) {
-  put_u16_le(out, code);
-  put_u16_le(out, static_cast<uint16_t>(value.size()));
+  append_le16(out, code);
+  append_le16(out, static_cast<uint16_t>(value.size()));
   out.insert(out.end(), value.begin(), value.end());
   pad_to_4(out);
 }
@@ -95,8 +87,8 @@ void put_string_option(std::vector<uint8_t>& out, uint16_t code, std::string_vie
 }
 
 void put_end_of_options(std::vector<uint8_t>& out) {
-  put_u16_le(out, kOptEndOfOpt);
-  put_u16_le(out, 0);
+  append_le16(out, kOptEndOfOpt);
+  append_le16(out, 0);
 }
 
 std::vector<uint8_t> socketcan_packet(const CanFrame& frame) {
@@ -224,11 +216,11 @@ PcapngWriter::PcapngWriter(const std::string& path, PcapngWriterConfig config)
   if (!out_)
     throw CaptureError(fmt::format("cannot open '{}' for writing: {}", path, errno_text()));
   std::vector<uint8_t> body;
-  put_u32_le(body, kByteOrderMagic);
-  put_u16_le(body, 1);           // major version
-  put_u16_le(body, 0);           // minor version
-  put_u32_le(body, 0xFFFFFFFF);  // section length -1: not given
-  put_u32_le(body, 0xFFFFFFFF);
+  append_le32(body, kByteOrderMagic);
+  append_le16(body, 1);           // major version
+  append_le16(body, 0);           // minor version
+  append_le32(body, 0xFFFFFFFF);  // section length -1: not given
+  append_le32(body, 0xFFFFFFFF);
   if (!config.application.empty()) {
     put_string_option(body, kOptShbUserAppl, config.application);
     put_end_of_options(body);
@@ -238,9 +230,9 @@ PcapngWriter::PcapngWriter(const std::string& path, PcapngWriterConfig config)
 
 uint32_t PcapngWriter::add_interface(uint16_t link_type, std::string_view name) {
   std::vector<uint8_t> body;
-  put_u16_le(body, link_type);
-  put_u16_le(body, 0);  // reserved
-  put_u32_le(body, 0);  // snaplen: no limit
+  append_le16(body, link_type);
+  append_le16(body, 0);  // reserved
+  append_le32(body, 0);  // snaplen: no limit
   if (!name.empty()) put_string_option(body, kOptIfName, name);
   const uint8_t tsresol = kTsresolNanoseconds;
   put_option(body, kOptIfTsresol, {&tsresol, 1});
@@ -261,11 +253,11 @@ void PcapngWriter::write_packet(uint32_t interface_id, int64_t t_ns, std::span<c
   }
   const auto t = static_cast<uint64_t>(t_ns);
   std::vector<uint8_t> body;
-  put_u32_le(body, interface_id);
-  put_u32_le(body, static_cast<uint32_t>(t >> 32));
-  put_u32_le(body, static_cast<uint32_t>(t));
-  put_u32_le(body, static_cast<uint32_t>(bytes.size()));  // captured length
-  put_u32_le(body, static_cast<uint32_t>(bytes.size()));  // original length
+  append_le32(body, interface_id);
+  append_le32(body, static_cast<uint32_t>(t >> 32));
+  append_le32(body, static_cast<uint32_t>(t));
+  append_le32(body, static_cast<uint32_t>(bytes.size()));  // captured length
+  append_le32(body, static_cast<uint32_t>(bytes.size()));  // original length
   body.insert(body.end(), bytes.begin(), bytes.end());
   pad_to_4(body);
   if (!comment.empty()) {
@@ -279,10 +271,10 @@ void PcapngWriter::write_block(uint32_t type, const std::vector<uint8_t>& body) 
   if (!out_.is_open()) throw CaptureError(path_ + ": write after close");
   std::vector<uint8_t> block;
   const auto total = static_cast<uint32_t>(body.size() + kBlockOverheadBytes);
-  put_u32_le(block, type);
-  put_u32_le(block, total);
+  append_le32(block, type);
+  append_le32(block, total);
   block.insert(block.end(), body.begin(), body.end());
-  put_u32_le(block, total);
+  append_le32(block, total);
   out_.write(reinterpret_cast<const char*>(block.data()),
              static_cast<std::streamsize>(block.size()));
   if (!out_) throw CaptureError(fmt::format("{}: write failed: {}", path_, errno_text()));

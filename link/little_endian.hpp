@@ -1,5 +1,6 @@
 #pragma once
-// Little-endian fields of the links' own framings (the UART frame's CRC, the SPI segment header).
+// Little-endian fields of the links' own framings (the UART frame's CRC, the SPI segment header)
+// and of the pcapng captures.
 // The callers have checked that the span holds the field.
 
 #include <cstddef>
@@ -23,7 +24,12 @@ inline void write_le32(uint32_t value, std::span<uint8_t> out) {
   for (std::size_t i = 0; i < 4; ++i) out[i] = static_cast<uint8_t>(value >> (8 * i));
 }
 
-inline void append_le32(uint32_t value, std::vector<uint8_t>& out) {
+inline void append_le16(std::vector<uint8_t>& out, uint16_t value) {
+  out.push_back(static_cast<uint8_t>(value));
+  out.push_back(static_cast<uint8_t>(value >> 8));
+}
+
+inline void append_le32(std::vector<uint8_t>& out, uint32_t value) {
   for (std::size_t i = 0; i < 4; ++i) out.push_back(static_cast<uint8_t>(value >> (8 * i)));
 }
 

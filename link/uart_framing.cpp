@@ -18,7 +18,7 @@ std::size_t uart_max_frame_bytes(std::size_t payload_bytes) {
 
 void append_uart_frame(std::span<const uint8_t> payload, std::vector<uint8_t>& out) {
   std::vector<uint8_t> plain(payload.begin(), payload.end());
-  append_le32(crc32c(payload), plain);
+  append_le32(plain, crc32c(payload));
   cobs_encode_append(plain, out);
   out.push_back(kUartDelimiter);
 }
