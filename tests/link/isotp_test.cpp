@@ -9,6 +9,7 @@
 
 #include "link/errors.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "tests/link/capture_test_util.hpp"
 
 namespace qlio::link {
 namespace {
@@ -16,6 +17,7 @@ namespace {
 using sim_link::IsoTpFrameType;
 using sim_link::plan_isotp;
 using ByteList = std::vector<uint8_t>;
+using test::make_frame;
 
 constexpr uint32_t kIdA = 0x7E0;  // A sends on 0x7E0, B on 0x7E8
 constexpr uint32_t kIdB = 0x7E8;
@@ -55,15 +57,6 @@ IsoTpConfig peer_of(IsoTpConfig config) {
   return config;
 }
 
-CanFrame can_frame_of(uint32_t id, const ByteList& bytes, bool is_fd = false) {
-  CanFrame frame;
-  frame.id = id;
-  frame.fd = is_fd;
-  frame.len = static_cast<uint8_t>(bytes.size());
-  std::copy(bytes.begin(), bytes.end(), frame.data.begin());
-  return frame;
-}
-
 ByteList bytes_of(const CanFrame& frame) {
   return {frame.data.begin(), frame.data.begin() + frame.len};
 }
@@ -87,7 +80,7 @@ CanFrame pop(IsoTpEngine& engine, double now_s = 0.0) {
 
 // The FC a peer would send: continue with BS / STmin.
 CanFrame fc_continue(uint32_t id, uint8_t block_size = 0, uint8_t st_min = 0) {
-  return can_frame_of(id, {0x30, block_size, st_min});
+  return make_frame(id, {0x30, block_size, st_min});
 }
 
 template <typename T>
@@ -259,13 +252,13 @@ TEST(IsoTpLayout, ClassicFirstConsecutiveAndFlowControl) {
   receiver_config.block_size = 4;
   receiver_config.st_min_us = 300;
   IsoTpEngine b(receiver_config);
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x10, 0x11, 0, 1, 2, 3, 4, 5}), 0.0).status,
+  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x10, 0x11, 0, 1, 2, 3, 4, 5}), 0.0).status,
             IsoTpFrameStatus::kAccepted);
   const CanFrame fc = pop(b);
   EXPECT_EQ(fc.id, kIdB);
   EXPECT_EQ(bytes_of(fc), (ByteList{0x30, 0x04, 0xF3}));
-  b.on_frame(can_frame_of(kIdA, {0x21, 6, 7, 8, 9, 10, 11, 12}), 0.0);
-  b.on_frame(can_frame_of(kIdA, {0x22, 13, 14, 15, 16}), 0.0);  // unpadded last CF
+  b.on_frame(make_frame(kIdA, {0x21, 6, 7, 8, 9, 10, 11, 12}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x22, 13, 14, 15, 16}), 0.0);  // unpadded last CF
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(17, 0x00)});
 }
 
@@ -383,7 +376,7 @@ TEST(IsoTpLayout, ExtendedIdsAndFlowControlPadding) {
   config.tx_id = 0x18DA10F1;
   config.rx_id = 0x18DAF110;
   IsoTpEngine b(config);
-  CanFrame ff = can_frame_of(0x18DAF110, {0x10, 0x0A, 1, 2, 3, 4, 5, 6});
+  CanFrame ff = make_frame(0x18DAF110, {0x10, 0x0A, 1, 2, 3, 4, 5, 6});
   EXPECT_EQ(b.on_frame(ff, 0.0).status, IsoTpFrameStatus::kNotForUs);  // 11-bit frame
   ff.extended = true;
   EXPECT_EQ(b.on_frame(ff, 0.0).status, IsoTpFrameStatus::kAccepted);
@@ -618,7 +611,7 @@ TEST(IsoTpTiming, ReportedSendTimesRebaseStMinNBsAndNCr) {
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.5);
 
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   EXPECT_EQ(pop(b, 0.0).data[0], 0x30);
   b.on_frame_sent(IsoTpFrameType::kFlowControl, 0.25);
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.25);
@@ -629,7 +622,7 @@ TEST(IsoTpTiming, FlowControlWaitRestartsNBs) {
   ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.0);
-  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x31, 0x00, 0x00}), 0.9).status,
+  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x31, 0x00, 0x00}), 0.9).status,
             IsoTpFrameStatus::kAccepted);
   EXPECT_DOUBLE_EQ(a.next_deadline_s(), 1.9);
   a.poll(1.5);
@@ -644,7 +637,7 @@ TEST(IsoTpTiming, FlowControlWaitRestartsNBs) {
   IsoTpEngine stalled(classic(true));  // WAIT and then nothing: N_Bs from the WAIT
   ASSERT_EQ(stalled.start_send(distinct_bytes(20), 0.0), ok());
   pop(stalled);
-  stalled.on_frame(can_frame_of(kIdB, {0x31, 0x00, 0x00}), 0.9);
+  stalled.on_frame(make_frame(kIdB, {0x31, 0x00, 0x00}), 0.9);
   stalled.poll(1.899);
   EXPECT_TRUE(send_results(stalled).empty());
   stalled.poll(1.9);
@@ -708,7 +701,7 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
   peer.n_as_timeout_s = 0.5;
   IsoTpEngine r(peer);
   r.expect_tx_confirmations();
-  r.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  r.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   pop(r);
   const auto fc = sim_link::IsoTpFrameType::kFlowControl;
   EXPECT_DOUBLE_EQ(r.next_deadline_s(), 1.5);  // N_Ar + N_Cr
@@ -718,17 +711,17 @@ TEST(IsoTpTimeout, WithTransmitConfirmationsNBsRunsFromTheFirstFramesConfirmatio
 
 TEST(IsoTpTimeout, MissingConsecutiveFrameEndsTheReceptionWithNCr) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   pop(b);  // FC
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.0);
-  b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.5);
+  b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.5);
   EXPECT_DOUBLE_EQ(b.next_deadline_s(), 1.5);
   b.poll(1.4999);
   EXPECT_TRUE(b.receiving());
   b.poll(1.5);
   EXPECT_FALSE(b.receiving());
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kTimeoutCr)});
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x22, 14, 15, 16, 17, 18, 19, 20}), 1.6).error,
+  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x22, 14, 15, 16, 17, 18, 19, 20}), 1.6).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_TRUE(messages(b).empty());
   EXPECT_EQ(b.stats().receive_failures, 1u);
@@ -736,9 +729,9 @@ TEST(IsoTpTimeout, MissingConsecutiveFrameEndsTheReceptionWithNCr) {
 
 TEST(IsoTpTimeout, AFrameArrivingAfterItsDeadlineIsTooLate) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0);
   // No poll in between: on_frame fires the due N_Cr first.
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x21, 7, 8}), 1.0).error,
+  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x21, 7, 8}), 1.0).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kTimeoutCr)});
   EXPECT_TRUE(messages(b).empty());
@@ -748,14 +741,14 @@ TEST(IsoTpTimeout, AFrameArrivingAfterItsDeadlineIsTooLate) {
 
 TEST(IsoTpReject, WrongSequenceAbandonsTheReception) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
   const IsoTpFrameResult result =
-      b.on_frame(can_frame_of(kIdA, {0x22, 7, 8, 9, 10, 11, 12, 13}), 0.0);
+      b.on_frame(make_frame(kIdA, {0x22, 7, 8, 9, 10, 11, 12, 13}), 0.0);
   EXPECT_EQ(result.status, IsoTpFrameStatus::kDropped);
   EXPECT_EQ(result.error, code(LinkErrc::kWrongSequence));
   EXPECT_FALSE(b.receiving());
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kWrongSequence)});
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.0).error,
+  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9, 10, 11, 12, 13}), 0.0).error,
             code(LinkErrc::kUnexpectedFrame));
   EXPECT_TRUE(messages(b).empty());
   EXPECT_EQ(b.stats().frames_dropped, 2u);
@@ -770,10 +763,10 @@ struct MalformedCase {
   bool abandons;  // a reception was in progress and ends
 };
 
-CanFrame fd_frame(const ByteList& bytes) { return can_frame_of(kIdA, bytes, true); }
+CanFrame fd_frame(const ByteList& bytes) { return make_frame(kIdA, bytes, false, true); }
 
 CanFrame oversized_len_frame() {
-  CanFrame frame = can_frame_of(kIdA, {0x05, 1, 2, 3, 4, 5});
+  CanFrame frame = make_frame(kIdA, {0x05, 1, 2, 3, 4, 5});
   frame.len = 200;  // beyond the 64-byte array
   return frame;
 }
@@ -781,21 +774,16 @@ CanFrame oversized_len_frame() {
 std::vector<MalformedCase> malformed_cases() {
   const IsoTpConfig c = peer_of(classic(true));
   const IsoTpConfig f = peer_of(fd(64, false));
-  const CanFrame ff20 = can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6});
+  const CanFrame ff20 = make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6});
   const CanFrame fd_ff_dl8 = fd_frame({0x10, 20, 1, 2, 3, 4, 5, 6});
   using E = LinkErrc;
   return {
-      {"SF_DL 0",
-       c,
-       {},
-       can_frame_of(kIdA, {0x00, 1, 2, 3, 4, 5, 6, 7}),
-       E::kMalformedFrame,
-       false},
-      {"SF_DL beyond frame", c, {}, can_frame_of(kIdA, {0x07, 1, 2, 3}), E::kMalformedFrame, false},
+      {"SF_DL 0", c, {}, make_frame(kIdA, {0x00, 1, 2, 3, 4, 5, 6, 7}), E::kMalformedFrame, false},
+      {"SF_DL beyond frame", c, {}, make_frame(kIdA, {0x07, 1, 2, 3}), E::kMalformedFrame, false},
       {"SF_DL 8 classic",
        c,
        {},
-       can_frame_of(kIdA, {0x08, 1, 2, 3, 4, 5, 6, 7}),
+       make_frame(kIdA, {0x08, 1, 2, 3, 4, 5, 6, 7}),
        E::kMalformedFrame,
        false},
       {"FD SF > 8 without escape",
@@ -819,13 +807,13 @@ std::vector<MalformedCase> malformed_cases() {
       {"FF shorter than 8",
        c,
        {},
-       can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5}),
+       make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5}),
        E::kMalformedFrame,
        false},
       {"FF_DL 7 fits an SF",
        c,
        {},
-       can_frame_of(kIdA, {0x10, 7, 1, 2, 3, 4, 5, 6}),
+       make_frame(kIdA, {0x10, 7, 1, 2, 3, 4, 5, 6}),
        E::kMalformedFrame,
        false},
       {"FD FF_DL 62 fits an SF",
@@ -837,17 +825,17 @@ std::vector<MalformedCase> malformed_cases() {
       {"FF escape for 4095",
        c,
        {},
-       can_frame_of(kIdA, {0x10, 0, 0, 0, 0x0F, 0xFF, 1, 2}),
+       make_frame(kIdA, {0x10, 0, 0, 0, 0x0F, 0xFF, 1, 2}),
        E::kMalformedFrame,
        false},
       {"FF escape for 0",
        c,
        {},
-       can_frame_of(kIdA, {0x10, 0, 0, 0, 0, 0, 1, 2}),
+       make_frame(kIdA, {0x10, 0, 0, 0, 0, 0, 1, 2}),
        E::kMalformedFrame,
        false},
-      {"CF truncated", c, {ff20}, can_frame_of(kIdA, {0x21, 1, 2}), E::kMalformedFrame, true},
-      {"CF without data", c, {ff20}, can_frame_of(kIdA, {0x21}), E::kMalformedFrame, true},
+      {"CF truncated", c, {ff20}, make_frame(kIdA, {0x21, 1, 2}), E::kMalformedFrame, true},
+      {"CF without data", c, {ff20}, make_frame(kIdA, {0x21}), E::kMalformedFrame, true},
       {"CF longer than the FF",
        f,
        {fd_ff_dl8},
@@ -857,21 +845,21 @@ std::vector<MalformedCase> malformed_cases() {
       {"SF_DL 0 during a reception",
        c,
        {ff20},
-       can_frame_of(kIdA, {0x00, 1}),
+       make_frame(kIdA, {0x00, 1}),
        E::kMalformedFrame,
        true},
       {"len beyond 64", c, {}, oversized_len_frame(), E::kMalformedFrame, false},
       {"classic len 9",
        c,
        {},
-       can_frame_of(kIdA, {0x05, 1, 2, 3, 4, 5, 6, 7, 8}),
+       make_frame(kIdA, {0x05, 1, 2, 3, 4, 5, 6, 7, 8}),
        E::kMalformedFrame,
        false},
       {"FD frame on a classic link", c, {}, fd_frame({0x03, 1, 2, 3}), E::kMalformedFrame, false},
-      {"empty frame", c, {}, can_frame_of(kIdA, {}), E::kMalformedFrame, false},
-      {"reserved PCI type", c, {ff20}, can_frame_of(kIdA, {0x45, 1, 2}), E::kMalformedFrame, false},
-      {"CF while idle", c, {}, can_frame_of(kIdA, {0x21, 1, 2, 3}), E::kUnexpectedFrame, false},
-      {"FC while not sending", c, {}, can_frame_of(kIdA, {0x30, 0, 0}), E::kUnexpectedFrame, false},
+      {"empty frame", c, {}, make_frame(kIdA, {}), E::kMalformedFrame, false},
+      {"reserved PCI type", c, {ff20}, make_frame(kIdA, {0x45, 1, 2}), E::kMalformedFrame, false},
+      {"CF while idle", c, {}, make_frame(kIdA, {0x21, 1, 2, 3}), E::kUnexpectedFrame, false},
+      {"FC while not sending", c, {}, make_frame(kIdA, {0x30, 0, 0}), E::kUnexpectedFrame, false},
   };
 }
 
@@ -890,7 +878,7 @@ TEST(IsoTpReject, MalformedFramesAreDroppedAndNothingIsDelivered) {
     EXPECT_EQ(b.receiving(), !m.setup.empty() && !m.abandons);
     EXPECT_EQ(receive_errors(b).size(), m.abandons ? 1u : 0u);
     // The engine still works: a valid SF right after is delivered.
-    EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0x02, 0xAB, 0xCD}), 0.0).status,
+    EXPECT_EQ(b.on_frame(make_frame(kIdA, {0x02, 0xAB, 0xCD}), 0.0).status,
               IsoTpFrameStatus::kAccepted);
     EXPECT_EQ(messages(b), std::vector<Bytes>{Bytes({0xAB, 0xCD})});
   }
@@ -906,30 +894,30 @@ TEST(IsoTpReject, BoundaryLengthsThatAreValidAreAccepted) {
   EXPECT_EQ(receive_errors(f), std::vector{code(LinkErrc::kUnexpectedFrame)});
   EXPECT_EQ(messages(f), std::vector<Bytes>{distinct_bytes(10)});
   IsoTpEngine c(peer_of(classic(false)));
-  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x10, 0, 0, 0, 0x10, 0x00, 1, 2}), 0.0).status,
+  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x10, 0, 0, 0, 0x10, 0x00, 1, 2}), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // escape for 4096
-  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x07, 1, 2, 3, 4, 5, 6, 7}), 0.0).status,
+  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x07, 1, 2, 3, 4, 5, 6, 7}), 0.0).status,
             IsoTpFrameStatus::kAccepted);
-  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0).status,
+  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x10, 8, 1, 2, 3, 4, 5, 6}), 0.0).status,
             IsoTpFrameStatus::kAccepted);  // FF_DL 8 is the classic minimum
-  EXPECT_EQ(c.on_frame(can_frame_of(kIdA, {0x21, 7, 8}), 0.0).status, IsoTpFrameStatus::kAccepted);
+  EXPECT_EQ(c.on_frame(make_frame(kIdA, {0x21, 7, 8}), 0.0).status, IsoTpFrameStatus::kAccepted);
   EXPECT_EQ(messages(c), (std::vector{iota_bytes(7, 1), iota_bytes(8, 1)}));
 }
 
 TEST(IsoTpReject, ReservedPciDuringAReceptionLeavesItRunning) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 9, 1, 2, 3, 4, 5, 6}), 0.0);
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdA, {0xF0, 1}), 0.0).error, code(LinkErrc::kMalformedFrame));
-  b.on_frame(can_frame_of(kIdA, {0x21, 7, 8, 9}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 9, 1, 2, 3, 4, 5, 6}), 0.0);
+  EXPECT_EQ(b.on_frame(make_frame(kIdA, {0xF0, 1}), 0.0).error, code(LinkErrc::kMalformedFrame));
+  b.on_frame(make_frame(kIdA, {0x21, 7, 8, 9}), 0.0);
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(9, 1)});
 }
 
 TEST(IsoTpReject, NewFirstFrameReplacesAReceptionInProgress) {
   IsoTpEngine b(peer_of(classic(true)));
-  b.on_frame(can_frame_of(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
-  b.on_frame(can_frame_of(kIdA, {0x10, 9, 11, 12, 13, 14, 15, 16}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 20, 1, 2, 3, 4, 5, 6}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x10, 9, 11, 12, 13, 14, 15, 16}), 0.0);
   EXPECT_EQ(receive_errors(b), std::vector{code(LinkErrc::kUnexpectedFrame)});
-  b.on_frame(can_frame_of(kIdA, {0x21, 17, 18, 19}), 0.0);
+  b.on_frame(make_frame(kIdA, {0x21, 17, 18, 19}), 0.0);
   EXPECT_EQ(messages(b), std::vector<Bytes>{iota_bytes(9, 11)});
   EXPECT_TRUE(b.pop_frame(0.0));  // two FCs were queued, one per FF
   EXPECT_TRUE(b.pop_frame(0.0));
@@ -940,14 +928,13 @@ TEST(IsoTpReject, BadFlowControlEndsTheSend) {
   IsoTpEngine a(classic(true));
   ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
-  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x35, 0, 0}), 0.0).error,
-            code(LinkErrc::kMalformedFrame));
+  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x35, 0, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
   EXPECT_EQ(send_results(a), std::vector{code(LinkErrc::kMalformedFrame)});
   EXPECT_FALSE(a.sending());
 
   ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0), ok());
   pop(a);
-  EXPECT_EQ(a.on_frame(can_frame_of(kIdB, {0x30, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
+  EXPECT_EQ(a.on_frame(make_frame(kIdB, {0x30, 0}), 0.0).error, code(LinkErrc::kMalformedFrame));
   EXPECT_EQ(send_results(a), std::vector{code(LinkErrc::kMalformedFrame)});
 
   ASSERT_EQ(a.start_send(distinct_bytes(20), 0.0),
@@ -959,8 +946,8 @@ TEST(IsoTpReject, BadFlowControlEndsTheSend) {
 
 TEST(IsoTpReject, FramesForOtherIdsAreIgnoredNotCounted) {
   IsoTpEngine b(peer_of(classic(true)));
-  EXPECT_EQ(b.on_frame(can_frame_of(0x123, {0x02, 1, 2}), 0.0).status, IsoTpFrameStatus::kNotForUs);
-  EXPECT_EQ(b.on_frame(can_frame_of(kIdB, {0x02, 1, 2}), 0.0).status,
+  EXPECT_EQ(b.on_frame(make_frame(0x123, {0x02, 1, 2}), 0.0).status, IsoTpFrameStatus::kNotForUs);
+  EXPECT_EQ(b.on_frame(make_frame(kIdB, {0x02, 1, 2}), 0.0).status,
             IsoTpFrameStatus::kNotForUs);  // our own tx id
   EXPECT_EQ(b.stats().frames_ignored, 2u);
   EXPECT_EQ(b.stats().frames_received, 0u);

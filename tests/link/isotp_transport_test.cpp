@@ -14,12 +14,14 @@
 #include "link/errors.hpp"
 #include "link/memory_can_bus.hpp"
 #include "sim_link/frame_timing.hpp"
+#include "tests/link/capture_test_util.hpp"
 #include "tests/link/transport_test_util.hpp"
 
 namespace qlio::link {
 namespace {
 
 using namespace std::chrono_literals;
+using test::make_frame;
 using test::pattern;
 using test::receive_n;
 using test::run_until;
@@ -43,14 +45,6 @@ IsoTpConfig config_a(bool fd) {
 IsoTpConfig swapped(IsoTpConfig config) {
   std::swap(config.tx_id, config.rx_id);
   return config;
-}
-
-CanFrame raw_frame(uint32_t id, const std::vector<uint8_t>& bytes) {
-  CanFrame frame;
-  frame.id = id;
-  frame.len = static_cast<uint8_t>(bytes.size());
-  std::copy(bytes.begin(), bytes.end(), frame.data.begin());
-  return frame;
 }
 
 // What the independent model says one side puts on the bus: its messages' data frames and the
@@ -96,8 +90,8 @@ TEST(MemoryCanBus, DeliversToEveryOtherNodeInOrderAndLogs) {
   EXPECT_TRUE(a.fd_capable());
   EXPECT_EQ(a.describe(), "memcan:a");
   std::vector<std::error_code> writes;
-  a.async_write(raw_frame(0x100, {1}), [&](std::error_code ec) { writes.push_back(ec); });
-  a.async_write(raw_frame(0x101, {2, 3}), [&](std::error_code ec) { writes.push_back(ec); });
+  a.async_write(make_frame(0x100, {1}), [&](std::error_code ec) { writes.push_back(ec); });
+  a.async_write(make_frame(0x101, {2, 3}), [&](std::error_code ec) { writes.push_back(ec); });
   EXPECT_TRUE(writes.empty());  // posted
   std::vector<uint32_t> at_b;
   bool a_read = false;
@@ -121,11 +115,11 @@ TEST(MemoryCanBus, DeliversToEveryOtherNodeInOrderAndLogs) {
     c.async_read([&](std::error_code, const CanFrame& g, double) { at_c.push_back(g); });
   });
   ASSERT_TRUE(run_until(io, [&] { return at_c.size() == 2; }));
-  EXPECT_EQ(at_c[0], raw_frame(0x100, {1}));
-  EXPECT_EQ(at_c[1], raw_frame(0x101, {2, 3}));
+  EXPECT_EQ(at_c[0], make_frame(0x100, {1}));
+  EXPECT_EQ(at_c[1], make_frame(0x101, {2, 3}));
   ASSERT_EQ(bus.log().size(), 2u);
   EXPECT_EQ(bus.log()[1].node, 0u);
-  EXPECT_EQ(bus.log()[1].frame, raw_frame(0x101, {2, 3}));
+  EXPECT_EQ(bus.log()[1].frame, make_frame(0x101, {2, 3}));
   EXPECT_EQ(bus.frames_written(0), 2u);
   EXPECT_EQ(bus.frames_written(1), 0u);
 }
@@ -138,10 +132,10 @@ TEST(MemoryCanBus, RefusesInvalidFramesFdOnClassicAndClosedNodes) {
   EXPECT_FALSE(a.fd_capable());
   std::vector<std::error_code> results;
   const auto record = [&](std::error_code ec) { results.push_back(ec); };
-  CanFrame too_long = raw_frame(0x100, {1, 2, 3, 4, 5, 6, 7, 8});
+  CanFrame too_long = make_frame(0x100, {1, 2, 3, 4, 5, 6, 7, 8});
   too_long.len = 9;
   a.async_write(too_long, record);
-  CanFrame fd = raw_frame(0x100, {1});
+  CanFrame fd = make_frame(0x100, {1});
   fd.fd = true;
   a.async_write(fd, record);
   bool b_closed = false;
@@ -149,8 +143,8 @@ TEST(MemoryCanBus, RefusesInvalidFramesFdOnClassicAndClosedNodes) {
       [&](std::error_code ec, const CanFrame&, double) { b_closed = ec == LinkErrc::kClosed; });
   b.close();
   b.close();  // idempotent
-  b.async_write(raw_frame(0x100, {1}), record);
-  a.async_write(raw_frame(0x100, {1}), record);  // fine: nobody else listens
+  b.async_write(make_frame(0x100, {1}), record);
+  a.async_write(make_frame(0x100, {1}), record);  // fine: nobody else listens
   ASSERT_TRUE(run_until(io, [&] { return results.size() == 4 && b_closed; }));
   EXPECT_EQ(results[0], LinkErrc::kMalformedFrame);
   EXPECT_EQ(results[1], LinkErrc::kDeviceError);
@@ -300,7 +294,7 @@ TEST(IsoTpTransport, ReceiverThatNeverSendsFlowControlFailsTheSendWithNBs) {
   a.async_send(Bytes{9, 8, 7}, [&](std::error_code ec) { results.push_back(ec); });
   ASSERT_TRUE(run_until(io, [&] { return results.size() == 2; }));
   EXPECT_FALSE(results[1]);
-  EXPECT_EQ(bus.log().back().frame, raw_frame(kEndAId, {0x03, 9, 8, 7, 0xCC, 0xCC, 0xCC, 0xCC}));
+  EXPECT_EQ(bus.log().back().frame, make_frame(kEndAId, {0x03, 9, 8, 7, 0xCC, 0xCC, 0xCC, 0xCC}));
 }
 
 TEST(IsoTpTransport, MissingConsecutiveFramesAreCountedAndSkipped) {
@@ -313,13 +307,14 @@ TEST(IsoTpTransport, MissingConsecutiveFramesAreCountedAndSkipped) {
   std::vector<Bytes> received;
   std::vector<std::error_code> errors;
   receive_n(a, 1, received, errors);
-  peer.async_write(raw_frame(kEndBId, {0x10, 20, 1, 2, 3, 4, 5, 6}), [](std::error_code) {});
+  peer.async_write(make_frame(kEndBId, {0x10, 20, 1, 2, 3, 4, 5, 6}), [](std::error_code) {});
   ASSERT_TRUE(run_until(
       io, [&] { return a.stats().messages_failed == 1; }, 5s));
   EXPECT_TRUE(received.empty());
   EXPECT_EQ(bus.frames_written(0), 1u);  // a answered the FF with its FC
-  EXPECT_EQ(bus.log().back().frame, raw_frame(kEndAId, {0x30, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
-  peer.async_write(raw_frame(kEndBId, {0x02, 0xAB, 0xCD}), [](std::error_code) {});
+  EXPECT_EQ(bus.log().back().frame,
+            make_frame(kEndAId, {0x30, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC}));
+  peer.async_write(make_frame(kEndBId, {0x02, 0xAB, 0xCD}), [](std::error_code) {});
   ASSERT_TRUE(run_until(io, [&] { return !received.empty(); }));
   EXPECT_EQ(received[0], (Bytes{0xAB, 0xCD}));
   EXPECT_TRUE(errors.empty());
@@ -347,7 +342,7 @@ TEST(IsoTpTransport, CloseCancelsPendingHandlersWithClosed) {
   a.async_send(Bytes{1}, [&](std::error_code ec) { sends.push_back(ec); });
   a.async_receive([&](std::error_code ec, Bytes) { receives.push_back(ec); });
   std::error_code channel_write;
-  node.async_write(raw_frame(kEndAId, {0x01, 1}), [&](std::error_code ec) { channel_write = ec; });
+  node.async_write(make_frame(kEndAId, {0x01, 1}), [&](std::error_code ec) { channel_write = ec; });
   ASSERT_TRUE(run_until(io, [&] { return sends.size() == 3 && receives.size() == 2; }));
   io.run_for(200ms);            // past any timer the transport might still have had
   EXPECT_EQ(sends.size(), 3u);  // each handler ran exactly once
